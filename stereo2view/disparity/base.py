@@ -1,0 +1,62 @@
+"""Disparity backend protocol and registry.
+
+A backend turns a :class:`~stereo2view.types.StereoPair` and a signed
+:class:`~stereo2view.types.DisparityRange` into a :class:`~stereo2view.types.Disparity`
+(``d = x_L - x_R`` in px at input resolution, left and right referenced). Backends register
+themselves with :func:`register_backend`; the CLI builds its ``--model`` choices from
+:func:`list_backends`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+from ..types import Disparity, DisparityRange, StereoPair
+
+
+@runtime_checkable
+class DisparityBackend(Protocol):
+    name: str
+    version: str
+
+    def estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity: ...
+
+
+_REGISTRY: dict[str, tuple[Callable[..., DisparityBackend], str]] = {}
+
+
+def register_backend(name: str, description: str = ""):
+    """Class/function decorator: register a backend factory under ``name``."""
+
+    def deco(factory):
+        if name in _REGISTRY:
+            raise ValueError(f"backend {name!r} registered twice")
+        _REGISTRY[name] = (factory, description)
+        return factory
+
+    return deco
+
+
+def _load_builtin() -> None:
+    # Importing the modules registers the built-in backends.
+    from . import sgbm  # noqa: F401
+
+    try:
+        from . import learned  # noqa: F401
+    except ImportError:  # learned backends not available yet
+        pass
+
+
+def list_backends() -> dict[str, str]:
+    """Names of the registered backends with a one-line description."""
+    _load_builtin()
+    return {k: v[1] for k, v in sorted(_REGISTRY.items())}
+
+
+def create_backend(name: str, **kwargs) -> DisparityBackend:
+    """Instantiate a registered backend; ``ValueError`` names the choices for an unknown name."""
+    _load_builtin()
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown model {name!r}; choose one of: {', '.join(sorted(_REGISTRY))}")
+    return _REGISTRY[name][0](**kwargs)
