@@ -1,0 +1,108 @@
+"""View synthesis: positions, exact shifts, background-side filling, Middlebury PSNR (skips if absent)."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from stereo2view.disparity.postprocess import fill_from_background
+from stereo2view.errors import S2VError
+from stereo2view.synthesis.views import (
+    SynthesisConfig,
+    evenly_spaced_positions,
+    synthesize_view,
+    synthesize_views,
+)
+from stereo2view.types import Disparity, DisparityRange, StereoPair, View
+
+MB = Path(__file__).resolve().parents[3] / "shared/data/dev/middlebury2006_third"
+
+
+def make_disp(dl, dr):
+    ones, valid = np.ones(dl.shape, np.float32), np.ones(dl.shape, bool)
+    return Disparity(dl, dr, ones, valid, ones, valid, DisparityRange(-20, 20), "test")
+
+
+def const_pair(d, h=4, w=24):
+    rng = np.random.default_rng(3)
+    tex = rng.uniform(0, 1, (h, w + 40, 3)).astype(np.float32)
+    x = np.arange(w) + 20
+    pair = StereoPair(tex[:, x].copy(), tex[:, x + d].copy())  # x_L = x_R + d
+    dm = np.full((h, w), d, np.float32)
+    return pair, make_disp(dm, dm.copy()), tex
+
+
+def test_positions():
+    assert evenly_spaced_positions(2) == [0.0, 1.0]
+    assert evenly_spaced_positions(5) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    with pytest.raises(S2VError):
+        evenly_spaced_positions(1)
+
+
+def test_endpoints_return_the_source_views():
+    pair, disp, _ = const_pair(4)
+    v0, v1 = synthesize_views(pair, disp, [0.0, 1.0])
+    assert isinstance(v0, View) and v0.position == 0.0
+    np.testing.assert_array_equal(v0.image, pair.left)
+    np.testing.assert_array_equal(v1.image, pair.right)
+    assert not v0.holes.any() and not v1.holes.any()
+
+
+@pytest.mark.parametrize(("d", "p"), [(4, 0.5), (-6, 0.5), (4, 0.25), (-4, 1.5), (4, -0.5)])
+def test_constant_disparity_view_is_the_shifted_texture(d, p):
+    pair, disp, tex = const_pair(d)
+    v = synthesize_view(pair, disp, p)
+    assert v.image.shape == pair.left.shape and v.image.dtype == np.float32
+    k = int(p * d)  # view p sees left column x at x - p d (an integer in these cases)
+    seen = ~v.holes
+    np.testing.assert_allclose(v.image[seen], tex[:, np.arange(24) + 20 + k][seen], atol=1e-6)
+    if 0 < p < 1:
+        assert not v.holes.any()  # each view fills the other's exposed border
+    else:
+        assert v.holes.sum(axis=1).tolist() == [abs(round((p - (p > 1)) * d))] * 4
+
+
+def test_disocclusion_filled_from_background():
+    h, w = 3, 30
+    bg_col, fg_col = 0.2, 0.9
+    left = np.full((h, w, 3), bg_col, np.float32)
+    right = left.copy()
+    left[:, 10:20] = fg_col  # object at d = 6 over a background at d = 0
+    right[:, 4:14] = fg_col  # so background 10..13 is seen by neither view
+    dl = np.zeros((h, w), np.float32)
+    dl[:, 10:20] = 6
+    dr = np.zeros((h, w), np.float32)
+    dr[:, 4:14] = 6
+    pair = StereoPair(left, right)
+    v = synthesize_view(pair, make_disp(dl, dr), -0.5)  # the object moves to 13..22
+    assert np.nonzero(v.holes[0])[0].tolist() == [10, 11, 12]
+    np.testing.assert_allclose(v.image[v.holes], bg_col, atol=1e-6)  # never the foreground
+    np.testing.assert_allclose(v.image[:, 13:23], fg_col, atol=1e-6)
+
+
+def test_bad_input_raises():
+    pair, disp, _ = const_pair(2)
+    with pytest.raises(S2VError):
+        synthesize_view(pair, disp, float("nan"))
+    with pytest.raises(S2VError):
+        SynthesisConfig(hole_fill="smear")
+    small = StereoPair(pair.left[:, :10].copy(), pair.right[:, :10].copy())
+    with pytest.raises(S2VError):
+        synthesize_view(small, disp, 0.5)
+
+
+@pytest.mark.skipif(not (MB / "Aloe").is_dir(), reason="Middlebury dev data not available")
+@pytest.mark.parametrize("scene", ["Aloe"])
+def test_middlebury_midpoint_psnr_with_gt_disparity(scene):
+    def rgb(name):
+        return np.ascontiguousarray(cv2.imread(str(MB / scene / name))[:, :, ::-1], dtype=np.float32) / 255
+
+    maps = []
+    for name in ("disp1.png", "disp5.png"):
+        raw = cv2.imread(str(MB / scene / name), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 3.0
+        maps.append(fill_from_background(raw, raw > 0))
+    pair = StereoPair(rgb("view1.png"), rgb("view5.png"))
+    v = synthesize_view(pair, make_disp(*maps), 0.5)
+    mse = float(np.mean((v.image - rgb("view3.png")) ** 2))
+    assert 10 * np.log10(1 / mse) > 33.5  # measured 34.3 dB
