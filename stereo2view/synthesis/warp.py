@@ -132,12 +132,14 @@ def forward_warp(
     a = np.concatenate([alpha, np.zeros(k_s.size), np.zeros(k_e.size)])[:, None]  # (N, 1)
 
     tgt = y_all * w + j_all  # (N,) flat target index
-    depth = (1.0 - a[:, 0]) * d[y_all, x0] + a[:, 0] * d[y_all, x1]
-    wsrc = weight.astype(np.float64)
-    wgt = (1.0 - a[:, 0]) * wsrc[y_all, x0] + a[:, 0] * wsrc[y_all, x1]
-    wgt = np.maximum(wgt, 1e-4)
-    col = (1.0 - a) * image[y_all, x0].astype(np.float64) + a * image[y_all, x1].astype(np.float64)
-
+    s0, s1 = y_all * w + x0, y_all * w + x1  # (N,) flat source indices
+    a32 = a.astype(np.float32)
+    d_flat = d.ravel()
+    depth = (1.0 - a[:, 0]) * d_flat[s0] + a[:, 0] * d_flat[s1]
+    w_flat = weight.astype(np.float32).ravel()
+    wgt = np.maximum((1.0 - a32[:, 0]) * w_flat[s0] + a32[:, 0] * w_flat[s1], 1e-4)
+    im_flat = image.reshape(-1, 3)
+    col = (1.0 - a32) * im_flat[s0] + a32 * im_flat[s1]  # (N, 3) float32
     zmax = np.full(h * w, -np.inf)
     np.maximum.at(zmax, tgt, depth)
     keep = depth >= zmax[tgt] - z_tol
