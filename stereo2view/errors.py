@@ -11,3 +11,7 @@ class InputError(S2VError):
 
 class OutputError(S2VError):
     """An output path cannot be written."""
+
+
+class Cancelled(S2VError):
+    """The run was stopped (Ctrl-C / stop event); unfinished outputs were removed."""

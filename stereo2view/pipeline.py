@@ -1,0 +1,426 @@
+"""The end-to-end job: decode -> disparity -> synthesis -> encode / export, frame by frame.
+
+This is the only module that knows every stage. :func:`run` takes a
+:class:`~stereo2view.config.PipelineConfig` and streams the source one
+:class:`~stereo2view.types.StereoPair` at a time (memory does not grow with the number of
+frames): disparity from the registered backend, views at the configured positions, then every
+output sink gets the frame. Progress is reported through an injected callback and a
+``threading.Event`` stops the run between frames (the CLI maps Ctrl-C onto it).
+
+Outputs (see docs/usage.md): packed stereo (``sbs``/``hsbs``/``tab``/``htab``, two views),
+a Looking Glass ``quilt``, ``separate`` streams per view, ``frames`` (one image sequence folder
+per view) and EXR exports ``<name>.<frame:06d>.exr``. Video sources give videos (input fps, audio
+copied), frame sources give images (input format and bit depth kept). Every file is written under
+a temporary name and renamed when complete; a failed or stopped run removes its temporary files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from threading import Event
+from typing import Any
+
+import numpy as np
+
+from .config import STEREO_PACKS, PipelineConfig
+from .disparity.base import create_backend
+from .errors import Cancelled, OutputError, S2VError
+from .io.exr import depth_from_disparity, write_disparity_exr
+from .io.frames import find_frames, image_extensions, write_image
+from .io.layouts import default_quilt_grid, pack_pair, quilt
+from .io.source import SourceInfo, open_stereo_source
+from .io.video import VideoWriter
+from .synthesis.views import synthesize_views
+from .types import Disparity, DisparityRange, StereoPair, View
+
+log = logging.getLogger(__name__)
+
+__all__ = ["RunResult", "OutputPlan", "plan_outputs", "run", "VIDEO_EXTENSIONS"]
+
+ProgressFn = Callable[[int, "int | None"], None]
+
+VIDEO_EXTENSIONS = (".mp4", ".mkv", ".mov", ".m4v", ".avi", ".webm")
+_KEEP_VIDEO_EXT = (".mp4", ".mkv", ".mov", ".m4v")
+_IMAGE_EXT_FOR = {".jps": ".png"}  # formats with a packing convention of their own -> neutral
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run wrote. ``seconds``: wall time per stage (decode, disparity, synthesis,
+    encode, export). ``range``: the disparity range searched."""
+
+    outputs: tuple[Path, ...]
+    frames: int
+    seconds: dict[str, float]
+    range: DisparityRange
+    backend: str
+    positions: tuple[float, ...]
+
+
+# ---------------------------------------------------------------------------------------------
+# Output planning (pure: paths and what goes where; nothing is written)
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One output stream: ``compose(views) -> image`` written as a video file, a single image or
+    an image sequence folder at ``path``."""
+
+    path: Path
+    kind: str  # "video" | "image" | "sequence"
+    compose: Callable[[Sequence[View]], np.ndarray]
+    label: str
+
+
+@dataclass(frozen=True)
+class OutputPlan:
+    """Resolved outputs of a run: the streams, the EXR folder and name, the effective pack."""
+
+    pack: str
+    streams: tuple[Stream, ...]
+    exr_dir: Path | None
+    exr_name: str
+    image_ext: str
+    image_dtype: np.dtype
+    frame_names: tuple[str, ...] | None = None  # names of image-sequence frames (frame inputs)
+
+    @property
+    def paths(self) -> tuple[Path, ...]:
+        out = tuple(s.path for s in self.streams)
+        return out + ((self.exr_dir,) if self.exr_dir is not None else ())
+
+
+def _resolve_pack(pack: str, n_views: int, info: SourceInfo) -> str:
+    """``auto`` -> the input's packing for two views, a quilt for 3+, one stream for one view."""
+    if pack != "auto":
+        return pack
+    if n_views == 0:
+        return "none"
+    if n_views == 2:
+        return info.layout.value if info.layout is not None else "separate"
+    return "separate" if n_views == 1 else "quilt"
+
+
+_EYE_TAG = re.compile(r"[_.\- ](l|r|left|right)$", re.IGNORECASE)
+
+
+def output_stem(info: SourceInfo) -> str:
+    """Stem naming the outputs: the input stem, without an eye tag for left/right inputs."""
+    stem = info.input_stem
+    if info.kind in ("pair", "two_videos"):
+        stem = _EYE_TAG.sub("", stem) or stem
+    return stem
+
+
+def _is_file_name(path: Path) -> bool:
+    """``-o`` names a file (known media extension, not an existing folder), else a folder."""
+    return not path.is_dir() and path.suffix.lower() in VIDEO_EXTENSIONS + tuple(image_extensions())
+
+
+def input_image_ext(cfg: PipelineConfig, info: SourceInfo) -> str:
+    """Extension of the input images (to write frames back in the same format)."""
+    first = Path(cfg.input.paths[0])
+    if info.kind == "frames":
+        items = find_frames(first).items
+        if items:
+            first = Path(items[0][0] if isinstance(items[0], tuple) else items[0])
+    ext = first.suffix.lower() or ".png"
+    return _IMAGE_EXT_FOR.get(ext, ext)
+
+
+def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png") -> OutputPlan:
+    """Decide every output path for ``cfg`` and a source described by ``info``; writes nothing.
+
+    Raises ``S2VError`` for impossible requests (``-o file.mkv`` for several outputs, a file
+    name of the wrong kind).
+    """
+    positions = cfg.views.positions
+    n = len(positions)
+    pack = _resolve_pack(cfg.output.pack, n, info)
+    is_video = info.kind in ("video", "two_videos")
+    single_frame = info.kind in ("pair", "packed_image")
+    stem = output_stem(info)
+    base = f"{stem}_s2v"
+
+    specs: list[tuple[str, Callable[[Sequence[View]], np.ndarray], str]] = []  # (suffix, compose, label)
+    if pack in STEREO_PACKS:
+        if n != 2:
+            raise S2VError(f"--pack {pack} needs exactly two view positions, got {n}")
+        specs.append((f"_{pack}", lambda vs, lay=pack: pack_pair(vs[0].image, vs[1].image, lay), pack))
+    elif pack == "quilt":
+        cols, rows = cfg.output.quilt_grid or default_quilt_grid(n)
+        if cols * rows < n:
+            raise S2VError(f"{n} views do not fit a {cols}x{rows} quilt (--quilt-grid)")
+        aspect = info.eye_width / info.eye_height
+        if info.layout is not None and info.layout.half:  # squeezed eyes: name the displayed aspect
+            aspect = aspect * 2 if info.layout.horizontal else aspect / 2
+        specs.append(
+            (
+                f"_qs{cols}x{rows}a{aspect:.4g}",
+                lambda vs, c=cols, r=rows: quilt([v.image for v in vs], c, r)[0],
+                f"quilt {cols}x{rows}",
+            )
+        )
+    elif pack in ("separate", "frames"):
+        digits = len(str(n - 1))
+        for i, p in enumerate(positions):
+            specs.append((f"_view{i:0{digits}d}", lambda vs, k=i: vs[k].image, f"view {i} (position {p:g})"))
+
+    if is_video and pack != "frames":
+        kind, ext, dtype = "video", _video_ext(cfg.input.paths[0]), np.dtype(np.uint8)
+    elif single_frame:
+        kind, ext, dtype = "image", image_ext, np.dtype(info.dtype)
+    else:
+        kind = "sequence"
+        ext, dtype = (".png", np.dtype(np.uint8)) if is_video else (image_ext, np.dtype(info.dtype))
+    exports = cfg.output.export
+
+    out = cfg.output.path
+    streams: list[Stream] = []
+    if out is not None and _is_file_name(out):
+        wanted = VIDEO_EXTENSIONS if kind == "video" else tuple(image_extensions())
+        if len(specs) != 1 or kind == "sequence" or out.suffix.lower() not in wanted:
+            what = (
+                f"{len(specs)} outputs"
+                if len(specs) > 1
+                else "EXRs only"
+                if not specs
+                else "an image sequence"
+                if kind == "sequence"
+                else f"{'a video' if kind == 'video' else 'an image'}"
+            )
+            raise S2VError(
+                f"-o {out}: this run writes {what}; give "
+                f"{'a folder' if len(specs) != 1 or kind == 'sequence' else 'a matching file name'}"
+            )
+        streams.append(Stream(out, kind, specs[0][1], specs[0][2]))
+        folder, exr_name = out.parent, out.stem
+    else:
+        if out is not None:
+            folder = out
+        else:
+            here = Path(cfg.input.paths[0]).absolute().parent
+            folder = here if len(specs) == 1 and not exports else here / base
+        exr_name = stem
+        for suffix, compose, label in specs:
+            path = folder / (f"{base}{suffix}" if kind == "sequence" else f"{base}{suffix}{ext}")
+            streams.append(Stream(path, kind, compose, label))
+    return OutputPlan(
+        pack=pack,
+        streams=tuple(streams),
+        exr_dir=folder if exports else None,
+        exr_name=exr_name,
+        image_ext=ext,
+        image_dtype=dtype,
+        frame_names=tuple(info.frame_names) if info.frame_names and not is_video else None,
+    )
+
+
+def _video_ext(path: Path) -> str:
+    ext = Path(path).suffix.lower()
+    return ext if ext in _KEEP_VIDEO_EXT else ".mkv"
+
+
+# ---------------------------------------------------------------------------------------------
+# Sinks (they own the open files; the ExitStack in run() closes or discards them)
+
+
+class _VideoSink:
+    """A video at the selection's frame rate (``fps / step``, so the duration and the copied audio
+    stay in sync); the audio starts at ``--start`` and is cut at the video's end."""
+
+    def __init__(self, stream: Stream, info: SourceInfo, frame_size: tuple[int, int]):
+        self.stream = stream
+        fps = info.output_fps or Fraction(24)
+        self.writer = VideoWriter(
+            stream.path, fps, *frame_size, audio_source=info.audio_source, audio_start=info.audio_start
+        )
+
+    def __enter__(self):
+        self.writer.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.writer.__exit__(*exc)
+
+    def write(self, pair: StereoPair, views: Sequence[View]) -> None:
+        self.writer.write(self.stream.compose(views))
+
+
+class _ImageSink:
+    """One image file (single-frame sources) or an image sequence folder (each file atomic)."""
+
+    def __init__(self, stream: Stream, plan: OutputPlan):
+        self.stream, self.plan, self.count = stream, plan, 0
+
+    def __enter__(self):
+        if self.stream.kind == "sequence":
+            _mkdir(self.stream.path)
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def write(self, pair: StereoPair, views: Sequence[View]) -> None:
+        img = self.stream.compose(views)
+        path = self.stream.path
+        if self.stream.kind == "sequence":
+            names = self.plan.frame_names
+            name = names[self.count] if names else f"{self.plan.exr_name}.{pair.index:06d}"
+            path = path / f"{name}{self.plan.image_ext}"
+        write_image(path, img, self.plan.image_dtype)
+        self.count += 1
+
+
+class _ExrSink:
+    """``<name>.<frame:06d>.exr`` per frame with the requested channel sets."""
+
+    def __init__(self, plan: OutputPlan, cfg: PipelineConfig):
+        self.plan, self.cfg = plan, cfg
+
+    def __enter__(self):
+        _mkdir(self.plan.exr_dir)
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def write(self, pair: StereoPair, disp: Disparity) -> None:
+        cam, channels = self.cfg.camera, self.cfg.output.export
+        meta = {"stereo2view/frame": str(pair.index)}
+        depth = None
+        if "depth" in channels:
+            depth = depth_from_disparity(disp.left, cam.focal_px, cam.baseline, cam.disparity_at_infinity)
+            meta.update(
+                {
+                    "stereo2view/focal_px": f"{cam.focal_px:g}",
+                    "stereo2view/baseline": f"{cam.baseline:g}",
+                    "stereo2view/disparity_at_infinity": f"{cam.disparity_at_infinity:g}",
+                }
+            )
+        path = self.plan.exr_dir / f"{self.plan.exr_name}.{pair.index:06d}.exr"
+        write_disparity_exr(path, disp, channels, depth=depth, metadata=meta)
+
+
+def _mkdir(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"cannot create the output folder {path}: {e.strerror or e}") from None
+
+
+# ---------------------------------------------------------------------------------------------
+# Run
+
+
+def _frame_size(stream: Stream, info: SourceInfo, n_views: int) -> tuple[int, int]:
+    """Output frame ``(width, height)`` of a stream, from a blank composition."""
+    h, w = info.eye_height, info.eye_width
+    blank = View(np.zeros((h, w, 3), np.float32), np.zeros((h, w), bool), 0.0)
+    img = stream.compose([blank] * max(n_views, 1))
+    return img.shape[1], img.shape[0]
+
+
+def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | None = None) -> RunResult:
+    """Run the whole job described by ``cfg``; returns what was written.
+
+    ``progress(done, total)`` is called after every frame (``total`` is ``None`` when the source
+    cannot tell). When ``stop`` is set the run stops before the next frame, removes the outputs it
+    had not finished (complete EXR/image files already written stay) and raises
+    :class:`~stereo2view.errors.Cancelled`. Bad input and unwritable outputs raise
+    :class:`~stereo2view.errors.S2VError` subclasses.
+    """
+    ic = cfg.input
+    seconds = dict.fromkeys(("decode", "disparity", "synthesis", "encode", "export"), 0.0)
+    try:
+        backend = create_backend(cfg.disparity.model, **dict(cfg.disparity.options))
+    except S2VError:
+        raise
+    except ValueError as e:
+        raise S2VError(str(e)) from None
+    with open_stereo_source(
+        [str(p) for p in ic.paths],
+        layout=ic.layout,
+        swap_eyes=ic.swap_eyes,
+        start=ic.start,
+        frames=ic.frames,
+        step=ic.step,
+    ) as source:
+        info = source.info
+        drange = cfg.disparity.range_for(info.eye_width)
+        plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
+        positions = cfg.views.positions if plan.streams else ()
+        total = info.frame_count
+        log.info(
+            "%s: %s, %dx%d per eye%s, %s frame(s); range %s, model %s; %d view(s) at %s; pack %s",
+            output_stem(info),
+            info.kind,
+            info.eye_width,
+            info.eye_height,
+            f", {info.layout.value}" if info.layout is not None else "",
+            total or "?",
+            drange,
+            cfg.disparity.model,
+            len(positions),
+            " ".join(f"{p:g}" for p in positions) or "-",
+            plan.pack,
+        )
+        for s in plan.streams:
+            log.info("output %s -> %s", s.label, s.path)
+        if plan.exr_dir is not None:
+            log.info(
+                "EXR (%s) -> %s", ",".join(cfg.output.export), plan.exr_dir / f"{plan.exr_name}.NNNNNN.exr"
+            )
+
+        done = 0
+        with contextlib.ExitStack() as stack:
+            sinks: list[Any] = []
+            for s in plan.streams:
+                if s.kind == "video":
+                    sinks.append(
+                        stack.enter_context(_VideoSink(s, info, _frame_size(s, info, len(positions))))
+                    )
+                else:
+                    sinks.append(stack.enter_context(_ImageSink(s, plan)))
+            exr = stack.enter_context(_ExrSink(plan, cfg)) if plan.exr_dir is not None else None
+            frames = iter(source)
+            while True:
+                if stop is not None and stop.is_set():
+                    raise Cancelled(f"interrupted after {done} frame(s); unfinished outputs removed")
+                t0 = time.perf_counter()
+                pair = next(frames, None)
+                t1 = time.perf_counter()
+                seconds["decode"] += t1 - t0
+                if pair is None:
+                    break
+                disp = backend.estimate(pair, drange)
+                t2 = time.perf_counter()
+                seconds["disparity"] += t2 - t1
+                views = synthesize_views(pair, disp, positions, cfg.synthesis) if positions else []
+                t3 = time.perf_counter()
+                seconds["synthesis"] += t3 - t2
+                for sink in sinks:
+                    sink.write(pair, views)
+                t4 = time.perf_counter()
+                seconds["encode"] += t4 - t3
+                if exr is not None:
+                    exr.write(pair, disp)
+                seconds["export"] += time.perf_counter() - t4
+                done += 1
+                if progress is not None:
+                    progress(done, total)
+            if done == 0:
+                raise S2VError("no frames decoded (check --start/--frames/--step against the input)")
+            t5 = time.perf_counter()
+        seconds["encode"] += time.perf_counter() - t5  # closing the videos flushes the encoders
+    if total is not None and done != total:
+        log.info("decoded %d frame(s); the container announced %d", done, total)
+    log.info("done: %d frame(s); %s", done, ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
+    return RunResult(plan.paths, done, seconds, drange, cfg.disparity.model, tuple(positions))

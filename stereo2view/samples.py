@@ -1,0 +1,282 @@
+"""Embedded sample media with known ground truth (used by ``make demo`` and the tests).
+
+* :func:`make_motorcycle_clip` turns scikit-image's ``stereo_motorcycle`` (Middlebury 2014,
+  shipped inside the scikit-image wheel) into a short SBS movie: a slow horizontal pan of a crop
+  window over both views, with the right view shifted by ``shift`` px so the disparities are
+  signed (``d' = d - shift``, e.g. ``7..60 -> -23..+30`` for ``shift = 30``), plus a generated
+  AAC audio track. The ground truth is saved beside it (:class:`SampleTruth`).
+* :func:`layered_scene` renders a tiny fronto-parallel scene (textured background plane and a
+  nearer rectangle) with exact integer signed disparities, for tests.
+* :func:`write_sbs_video` muxes frames (and optionally a sine-tone AAC track) into a video.
+
+Convention: ``d = x_L - x_R`` in px, referenced to the left view; ``inf`` = unknown.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from .errors import S2VError
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "SampleTruth",
+    "make_motorcycle_clip",
+    "make_motorcycle_pair",
+    "load_truth",
+    "layered_scene",
+    "write_sbs_video",
+]
+
+
+def _motorcycle() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(left uint8 (H,W,3), right uint8, disparity float32 (H,W), inf = unknown)``."""
+    try:
+        from skimage import data
+    except ImportError:  # pragma: no cover - scikit-image is a dev/demo dependency
+        raise S2VError("the embedded sample needs scikit-image: pip install 'stereo2view[demo]'") from None
+    left, right, disp = data.stereo_motorcycle()
+    return left, right, disp.astype(np.float32)
+
+
+def _shift_right(img: np.ndarray, shift: int, fill=0) -> np.ndarray:
+    """``out[:, x] = img[:, x - shift]`` (content moves right by ``shift``), edges filled."""
+    out = np.full_like(img, fill)
+    w = img.shape[1]
+    if shift >= 0:
+        out[:, shift:] = img[:, : w - shift]
+    else:
+        out[:, :shift] = img[:, -shift:]
+    return out
+
+
+@dataclass(frozen=True)
+class SampleTruth:
+    """Ground truth of a generated clip: ``disparity`` of the full (shifted) scene and, per frame,
+    the crop window ``(x0, y0, width, height)``: frame ``i``'s left-view GT is
+    ``disparity[y0:y0+h, x0[i]:x0[i]+w]``."""
+
+    disparity: np.ndarray  # (H_full, W_full) float32, inf = unknown, already includes the shift
+    x0: np.ndarray  # (N,) int
+    y0: int
+    width: int
+    height: int
+    shift: int
+
+    def frame(self, i: int) -> np.ndarray:
+        x = int(self.x0[i])
+        return self.disparity[self.y0 : self.y0 + self.height, x : x + self.width]
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(
+            path,
+            disparity=self.disparity,
+            x0=self.x0,
+            y0=self.y0,
+            width=self.width,
+            height=self.height,
+            shift=self.shift,
+        )
+
+
+def load_truth(path: str | Path) -> SampleTruth:
+    """Load a ``*_gt.npz`` written by :func:`make_motorcycle_clip` / :func:`make_motorcycle_pair`."""
+    with np.load(path) as z:
+        return SampleTruth(
+            z["disparity"], z["x0"], int(z["y0"]), int(z["width"]), int(z["height"]), int(z["shift"])
+        )
+
+
+def write_sbs_video(
+    path: str | Path,
+    frames: Iterable[np.ndarray],
+    fps: int = 24,
+    audio: bool = True,
+    codec: str = "libx264",
+    crf: int = 12,
+    stereo_mode: str | None = None,
+) -> Path:
+    """Encode ``frames`` (uint8 RGB ``(H, W, 3)``, even ``H`` and ``W``) into ``path``.
+
+    With ``audio``, a stereo 440/660 Hz AAC tone of the clip's length is muxed in.
+    ``stereo_mode`` sets the Matroska ``stereo_mode`` tag (e.g. ``left_right``) for ``.mkv``.
+    """
+    import av
+
+    path = Path(path)
+    frames = list(frames)
+    if not frames:
+        raise S2VError("no frames to write")
+    h, w = frames[0].shape[:2]
+    container = av.open(str(path), "w")
+    try:
+        vs = container.add_stream(codec, rate=fps)
+        vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"
+        if codec == "libx264":
+            vs.options = {"crf": str(crf), "preset": "veryfast"}
+        if stereo_mode:
+            vs.metadata["stereo_mode"] = stereo_mode
+        a_s = None
+        if audio:
+            a_s = container.add_stream("aac", rate=48000)
+            a_s.layout = "stereo"
+        for i, f in enumerate(frames):
+            vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")
+            vf.pts = i
+            vf.time_base = Fraction(1, fps)
+            for pkt in vs.encode(vf):
+                container.mux(pkt)
+        for pkt in vs.encode():
+            container.mux(pkt)
+        if a_s is not None:
+            rate, n = 48000, int(48000 * len(frames) / fps)
+            t = np.arange(n) / rate
+            wave = np.stack([np.sin(2 * math.pi * 440 * t), np.sin(2 * math.pi * 660 * t)]) * 0.2
+            wave = wave.astype(np.float32)
+            step = 1024
+            for k in range(0, n, step):
+                chunk = np.ascontiguousarray(wave[:, k : k + step])
+                af = av.AudioFrame.from_ndarray(chunk, format="fltp", layout="stereo")
+                af.sample_rate, af.pts, af.time_base = rate, k, Fraction(1, rate)
+                for pkt in a_s.encode(af):
+                    container.mux(pkt)
+            for pkt in a_s.encode():
+                container.mux(pkt)
+    finally:
+        container.close()
+    return path
+
+
+def _pan_windows(n: int, full_w: int, width: int, shift: int) -> np.ndarray:
+    lo = max(0, shift)
+    hi = full_w - width - max(0, -shift)
+    if hi < lo:
+        raise S2VError(f"crop {width} px + shift {shift} does not fit the {full_w} px sample")
+    return np.round(np.linspace(lo, hi, n)).astype(np.int64) if n > 1 else np.array([lo])
+
+
+def make_motorcycle_clip(
+    out_dir: str | Path,
+    frames: int = 36,
+    width: int = 400,
+    height: int = 300,
+    shift: int = 30,
+    fps: int = 24,
+    audio: bool = True,
+    name: str = "motorcycle_SBS",
+) -> tuple[Path, Path]:
+    """Write ``<out_dir>/<name>.mp4`` (full SBS, ``2*width x height``, ``frames`` frames at
+    ``fps``) and ``<name>_gt.npz``; returns both paths.
+
+    The crop window pans left to right over the scene; the right view is shifted right by
+    ``shift`` px before cropping, so ``d' = d - shift`` (signed).
+    """
+    if width % 2 or height % 2:
+        raise S2VError("sample width and height must be even")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    left, right, disp = _motorcycle()
+    full_h, full_w = disp.shape
+    right = _shift_right(right, shift)
+    y0 = max(0, (full_h - height) // 2)
+    x0 = _pan_windows(frames, full_w, width, shift)
+    truth = SampleTruth(disp - shift, x0, y0, width, height, shift)
+
+    def sbs():
+        for x in x0:
+            sl = np.s_[y0 : y0 + height, x : x + width]
+            yield np.concatenate([left[sl], right[sl]], axis=1)
+
+    video = write_sbs_video(out_dir / f"{name}.mp4", sbs(), fps=fps, audio=audio)
+    gt = out_dir / f"{name}_gt.npz"
+    truth.save(gt)
+    log.info(
+        "sample clip %s (%d frames, %dx%d per eye, d = %.1f..%.1f)",
+        video,
+        frames,
+        width,
+        height,
+        float(np.min(truth.disparity[np.isfinite(truth.disparity)])),
+        float(np.max(truth.disparity[np.isfinite(truth.disparity)])),
+    )
+    return video, gt
+
+
+def make_motorcycle_pair(out_dir: str | Path, shift: int = 0, scale: int = 1) -> tuple[Path, Path, Path]:
+    """Write the full motorcycle pair ``motorcycle[_s{shift}]_L.png``/``_R.png`` (right view
+    shifted by ``shift`` px, optionally downscaled by an integer ``scale``) and its ``_gt.npz``."""
+    import cv2
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    left, right, disp = _motorcycle()
+    right = _shift_right(right, shift)
+    disp = disp - shift
+    if scale > 1:
+        h, w = disp.shape
+        size = (w // scale, h // scale)
+        left = cv2.resize(left, size, interpolation=cv2.INTER_AREA)
+        right = cv2.resize(right, size, interpolation=cv2.INTER_AREA)
+        disp = cv2.resize(disp, size, interpolation=cv2.INTER_NEAREST) / scale
+    stem = f"motorcycle_s{shift}" if shift else "motorcycle"
+    paths = out_dir / f"{stem}_L.png", out_dir / f"{stem}_R.png", out_dir / f"{stem}_gt.npz"
+    cv2.imwrite(str(paths[0]), left[:, :, ::-1])
+    cv2.imwrite(str(paths[1]), right[:, :, ::-1])
+    h, w = disp.shape
+    SampleTruth(disp.astype(np.float32), np.array([0]), 0, w, h, shift).save(paths[2])
+    return paths
+
+
+def _texture(rng: np.random.Generator, h: int, w: int, blur: float = 1.0) -> np.ndarray:
+    import cv2
+
+    t = rng.random((h, w, 3), dtype=np.float32)
+    return np.clip(cv2.GaussianBlur(t, (0, 0), blur), 0, 1)
+
+
+def layered_scene(
+    width: int = 96,
+    height: int = 64,
+    d_back: int = -6,
+    d_front: int = 8,
+    rect: Sequence[int] | None = None,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A background plane at ``d_back`` and a nearer rectangle at ``d_front`` (integers, px).
+
+    ``rect = (x, y, w, h)`` of the rectangle in the left view (default: the central third).
+    Returns ``(left, right, gt_left)``: float32 RGB ``(H, W, 3)`` in ``[0, 1]`` and the exact
+    left-referenced disparity ``(H, W)`` float32 (``d = x_L - x_R``, so the rectangle appears
+    ``d_front`` px further left in the right view).
+    """
+    if d_front <= d_back:
+        raise S2VError("the rectangle must be nearer than the background: d_front > d_back")
+    rng = np.random.default_rng(seed)
+    pad = max(abs(d_back), abs(d_front)) + 2
+    back = _texture(rng, height, width + 2 * pad)  # background texture over u in [-pad, W + pad)
+    front = _texture(rng, height, width + 2 * pad, blur=0.7) * 0.8 + 0.1
+    x, y, rw, rh = rect if rect is not None else (width // 3, height // 3, width // 3, height // 3)
+    xs = np.arange(width)
+    in_rows = np.zeros(height, bool)
+    in_rows[y : y + rh] = True
+
+    def render(offset_back: int, offset_front: int) -> tuple[np.ndarray, np.ndarray]:
+        u_front = xs + offset_front  # left-view x of the rectangle surface seen at this pixel
+        on_front = (u_front >= x) & (u_front < x + rw)
+        img = back[:, xs + offset_back + pad].copy()
+        mask = in_rows[:, None] & on_front[None, :]
+        img[mask] = front[:, u_front.clip(-pad, width + pad - 1) + pad][mask]
+        return img, mask
+
+    left, mask_l = render(0, 0)
+    right, _ = render(d_back, d_front)  # right(xR) shows the surface at xL = xR + d
+    gt = np.where(mask_l, np.float32(d_front), np.float32(d_back)).astype(np.float32)
+    return left.astype(np.float32), right.astype(np.float32), gt
