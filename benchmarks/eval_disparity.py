@@ -1,0 +1,33 @@
+"""Disparity accuracy benchmark: ``stereo2view eval disparity`` printing the table, then JSON.
+
+Usage (from the repository root)::
+
+    python benchmarks/eval_disparity.py middlebury2006 motorcycle --model sgbm --protocol plain shift range
+
+Takes the arguments of ``stereo2view eval disparity`` (see ``--help``); ``--json`` prints JSON only.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cli import eval_cmd  # noqa: E402
+
+
+def main(argv: list[str]) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    args = eval_cmd.parse_args(["eval", "disparity", *argv])
+    result = eval_cmd.compute(args)
+    if not args.json:
+        print(eval_cmd.format_disparity_table(result))
+        print()
+    print(eval_cmd.to_json(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
