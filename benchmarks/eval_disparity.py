@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import logging
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from cli import eval_cmd  # noqa: E402
+from stereo2view.cli import eval_cmd
 
 
 def main(argv: list[str]) -> int:

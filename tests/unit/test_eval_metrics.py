@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stereo2view.evaluation.image_metrics import psnr, ssim, ssim_map
+from stereo2view.evaluation.image_metrics import luminance, psnr, ssim, ssim_map
 from stereo2view.evaluation.metrics import disparity_metrics, region_metrics
 
 NAN = np.nan
@@ -78,7 +78,12 @@ def test_ssim_identity_and_skimage_interior():
     b = np.clip(a + 0.1 * rng.standard_normal(a.shape), 0, 1).astype(np.float32)
     assert ssim(a, a) == pytest.approx(1.0)
     skm = pytest.importorskip("skimage.metrics")
-    y = lambda im: im.astype(np.float64) @ np.array([0.299, 0.587, 0.114])  # noqa: E731
-    ref = skm.structural_similarity(y(a), y(b), gaussian_weights=True, sigma=1.5,
-                                    use_sample_covariance=False, data_range=1.0)
+    ref = skm.structural_similarity(
+        luminance(a),
+        luminance(b),
+        gaussian_weights=True,
+        sigma=1.5,
+        use_sample_covariance=False,
+        data_range=1.0,
+    )
     assert ssim_map(a, b)[5:-5, 5:-5].mean() == pytest.approx(ref, abs=1e-9)
