@@ -1,0 +1,621 @@
+"""Video decoding and encoding through PyAV (FFmpeg).
+
+Convention: frames in memory are ``(H, W, 3)`` float32 RGB in ``[0, 1]`` (8-bit sources / 255,
+>8-bit sources decoded as 16-bit RGB / 65535). ``width``/``height`` are the coded frame size;
+the sample aspect ratio is ignored (anamorphic files are not unsqueezed). Frames are numbered
+0, 1, 2... in presentation order as decoded; ``time`` is the presentation time in seconds.
+
+Reading never seeks: a frame span (``start``, ``count``, ``step``) is selected by decoding and
+skipping, which is exact for any file (including VFR and broken indexes) at the cost of decoding
+the skipped frames. Memory stays flat in the frame count.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+from collections.abc import Iterator
+from fractions import Fraction
+from pathlib import Path
+from types import TracebackType
+from typing import NamedTuple
+
+import av
+import numpy as np
+
+from stereo2view.errors import InputError, OutputError
+from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
+
+log = logging.getLogger(__name__)
+
+__all__ = ["VideoReader", "VideoWriter", "VideoFrame", "VIDEO_EXTENSIONS", "is_video_path"]
+
+VIDEO_EXTENSIONS = frozenset(
+    {
+        ".mp4",
+        ".m4v",
+        ".mkv",
+        ".mk3d",
+        ".mov",
+        ".avi",
+        ".webm",
+        ".ts",
+        ".m2ts",
+        ".mts",
+        ".mpg",
+        ".mpeg",
+        ".wmv",
+        ".flv",
+        ".3gp",
+        ".ogv",
+        ".vob",
+    }
+)
+
+# AVStereo3D.type values (libavutil/stereo3d.h) found in frame side data, and the invert flag.
+_STEREO3D_NAMES = {
+    0: "2d",
+    1: "side_by_side",
+    2: "top_bottom",
+    3: "frame_sequence",
+    4: "checkerboard",
+    5: "side_by_side_quincunx",
+    6: "lines",
+    7: "columns",
+    8: "unspecified",
+}
+_STEREO3D_FLAG_INVERT = 1
+
+
+def is_video_path(path: str | os.PathLike[str]) -> bool:
+    """True if ``path`` has a video container suffix (case-insensitive)."""
+    return Path(path).suffix.lower() in VIDEO_EXTENSIONS
+
+
+class VideoFrame(NamedTuple):
+    """One decoded frame: ``image`` ``(H, W, 3)`` float32 RGB, source ``index``, ``time`` in s."""
+
+    image: np.ndarray
+    index: int
+    time: float | None
+
+
+def _ff_msg(e: BaseException) -> str:
+    return " ".join(str(getattr(e, "strerror", None) or e).split())
+
+
+def _open_input(path: Path) -> av.container.InputContainer:
+    if not path.is_file():
+        raise InputError(f"video not found: {path}")
+    try:
+        container = av.open(str(path), mode="r")
+    except (av.error.FFmpegError, OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot open video {path}: {_ff_msg(e)}") from e
+    if not container.streams.video:
+        container.close()
+        raise InputError(f"{path} has no video stream")
+    return container
+
+
+def _stereo3d_from_side_data(frame: av.VideoFrame) -> dict[str, str]:
+    """``stereo3d_type``/``stereo3d_inverted`` from an AVStereo3D frame side data entry, if any.
+
+    PyAV exposes the entry only as raw bytes: ``struct AVStereo3D`` starts with ``int type; int flags``.
+    """
+    try:
+        sd = frame.side_data
+        entry = next((v for k, v in sd.items() if "STEREO3D" in str(k).upper()), None)
+        if entry is None:
+            return {}
+        raw = bytes(entry)
+        if len(raw) < 8:
+            return {}
+        kind, flags = struct.unpack("=ii", raw[:8])
+    except (AttributeError, TypeError, ValueError, struct.error):
+        return {}
+    return {
+        "stereo3d_type": _STEREO3D_NAMES.get(kind, str(kind)),
+        "stereo3d_inverted": "1" if flags & _STEREO3D_FLAG_INVERT else "0",
+    }
+
+
+class VideoReader:
+    """Stream the frames of a video file.
+
+    Attributes: ``path``; ``width``, ``height`` (px, coded size); ``fps`` (``Fraction``: the
+    stream's average rate, else its guessed rate); ``time_base`` (``Fraction``);
+    ``frame_count`` (``int | None``: the container's frame count when it has one, else
+    ``round(duration * fps)``, which can be off by a frame or two; ``None`` when unknown);
+    ``frame_count_exact`` (whether it came from the container's count); ``duration`` (s or
+    ``None``); ``has_audio``; ``dtype`` (``uint8`` for 8-bit sources,
+    ``uint16`` for deeper ones); ``pix_fmt``; ``metadata`` (``dict[str, str]``: container tags,
+    then video stream tags, lower-cased keys, e.g. ``stereo_mode`` from Matroska; plus
+    ``stereo3d_type``/``stereo3d_inverted`` from the first frame's side data when present).
+
+    Iterating yields :class:`VideoFrame` for every frame; :meth:`frames` selects a span. Each
+    iteration opens the file afresh, so a reader can be iterated more than once. Raises
+    ``InputError`` for a missing, unreadable or corrupt file.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        container = _open_input(self.path)
+        try:
+            stream = container.streams.video[0]
+            cc = stream.codec_context
+            self.width = int(cc.width)
+            self.height = int(cc.height)
+            if self.width <= 0 or self.height <= 0:
+                raise InputError(f"{self.path}: video stream has no frame size")
+            self.pix_fmt = str(cc.pix_fmt or "")
+            rate = stream.average_rate or stream.guessed_rate or stream.base_rate
+            if not rate:
+                log.warning("%s: no frame rate in the stream; assuming 25 fps", self.path.name)
+                rate = 25
+            self.fps = Fraction(rate)
+            self.time_base = Fraction(stream.time_base) if stream.time_base else Fraction(1, 90000)
+            self.duration = self._duration(container, stream)
+            self.frame_count = self._frame_count(stream)
+            self.has_audio = bool(container.streams.audio)
+            self.metadata: dict[str, str] = {str(k).lower(): str(v) for k, v in container.metadata.items()}
+            self.metadata.update({str(k).lower(): str(v) for k, v in stream.metadata.items()})
+            first = self._first_frame(container, stream)
+            self.metadata.update(_stereo3d_from_side_data(first))
+            bits = max((c.bits for c in first.format.components), default=8)
+            self.pix_fmt = first.format.name
+        finally:
+            container.close()
+        self.dtype = np.dtype(np.uint16) if bits > 8 else np.dtype(np.uint8)
+        self._rgb_format = "rgb48le" if bits > 8 else "rgb24"
+        log.debug(
+            "%s: %dx%d %s, %s fps, ~%s frames, audio=%s",
+            self.path.name,
+            self.width,
+            self.height,
+            self.pix_fmt,
+            self.fps,
+            self.frame_count,
+            self.has_audio,
+        )
+
+    @staticmethod
+    def _duration(container: av.container.InputContainer, stream: av.VideoStream) -> float | None:
+        if stream.duration and stream.time_base:
+            return float(stream.duration * stream.time_base)
+        if container.duration:
+            return container.duration / av.time_base
+        return None
+
+    def _frame_count(self, stream: av.VideoStream) -> int | None:
+        self.frame_count_exact = bool(stream.frames and stream.frames > 0)
+        if self.frame_count_exact:
+            return int(stream.frames)
+        if self.duration:
+            return max(1, round(self.duration * self.fps))
+        return None
+
+    def _first_frame(self, container: av.container.InputContainer, stream: av.VideoStream) -> av.VideoFrame:
+        try:
+            for frame in container.decode(stream):
+                return frame
+        except (av.error.FFmpegError, OSError) as e:
+            raise InputError(f"cannot decode video {self.path}: {_ff_msg(e)}") from e
+        raise InputError(f"{self.path}: no decodable video frames")
+
+    def _to_rgb(self, frame: av.VideoFrame) -> np.ndarray:
+        arr = frame.to_ndarray(format=self._rgb_format)  # (H, W, 3) uint8 or uint16
+        scale = np.float32(1.0 / (65535.0 if arr.dtype == np.uint16 else 255.0))
+        return arr.astype(np.float32) * scale
+
+    def frames(self, start: int = 0, count: int | None = None, step: int = 1) -> Iterator[VideoFrame]:
+        """Yield frames ``start, start + step, ...`` (at most ``count``), decoding every frame.
+
+        A span past the end yields fewer frames (or none): check against ``frame_count``, which is
+        approximate. Raises ``InputError`` if decoding fails part way (no frame is dropped silently).
+        """
+        if start < 0 or step < 1 or (count is not None and count < 0):
+            raise InputError(f"invalid frame selection start={start} count={count} step={step}")
+        if count == 0:
+            return
+        container = _open_input(self.path)
+        index = -1
+        try:
+            stream = container.streams.video[0]
+            stream.thread_type = "AUTO"
+            produced = 0
+            for frame in container.decode(stream):
+                index += 1
+                if index < start or (index - start) % step:
+                    continue
+                yield VideoFrame(
+                    self._to_rgb(frame), index, float(frame.time) if frame.time is not None else None
+                )
+                produced += 1
+                if count is not None and produced >= count:
+                    return
+        except (av.error.FFmpegError, OSError) as e:
+            raise InputError(f"{self.path}: decoding failed after frame {index}: {_ff_msg(e)}") from e
+        finally:
+            container.close()
+
+    def __iter__(self) -> Iterator[VideoFrame]:
+        return self.frames()
+
+    def close(self) -> None:
+        """Nothing stays open between iterations; kept for symmetry with the writer."""
+
+    def __enter__(self) -> VideoReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing
+
+_MUXERS = {
+    ".mp4": "mp4",
+    ".m4v": "mp4",
+    ".mov": "mov",
+    ".mkv": "matroska",
+    ".mk3d": "matroska",
+    ".avi": "avi",
+}
+# Audio codecs each muxer takes by packet copy; anything else is re-encoded to AAC.
+_COPYABLE_AUDIO = {
+    "mp4": {"aac", "mp3", "alac", "ac3", "eac3", "opus", "flac"},
+    "mov": {
+        "aac",
+        "mp3",
+        "alac",
+        "ac3",
+        "eac3",
+        "pcm_s16le",
+        "pcm_s16be",
+        "pcm_s24le",
+        "pcm_s24be",
+        "pcm_f32le",
+    },
+    "matroska": {
+        "aac",
+        "mp3",
+        "mp2",
+        "ac3",
+        "eac3",
+        "dts",
+        "truehd",
+        "flac",
+        "opus",
+        "vorbis",
+        "alac",
+        "pcm_s16le",
+        "pcm_s24le",
+        "pcm_s32le",
+        "pcm_f32le",
+    },
+    "avi": {"mp3", "ac3", "mp2", "pcm_s16le"},
+}
+
+
+def _encoder_available(name: str) -> bool:
+    try:
+        av.codec.Codec(name, "w")
+    except (av.error.FFmpegError, ValueError, av.codec.codec.UnknownCodecError):
+        return False
+    return True
+
+
+class VideoWriter:
+    """Encode ``(H, W, 3)`` float32 RGB frames in ``[0, 1]`` to a video file; a context manager.
+
+    ``path``: ``.mp4``/``.m4v``/``.mkv``/``.mov`` (H.264 via libx264, ``mpeg4`` if libx264 is
+    missing) or ``.avi`` (``mpeg4``); ``codec`` overrides. ``fps``: output frame rate (frame ``k``
+    is shown at ``k / fps`` s). ``width``/``height``: frame size ``write`` expects. ``crf``:
+    libx264 quality (lower is better; ``mpeg4`` uses ``qscale`` 3 instead). ``pix_fmt``: e.g.
+    ``yuv420p`` (8-bit) or ``yuv420p10le`` (frames then go through 16-bit RGB).
+
+    Odd sizes with a chroma-subsampled ``pix_fmt`` (``yuv420p``...) are padded by repeating the
+    last column / row, so the file is ``out_width x out_height`` (up to 1 px larger).
+
+    ``audio_source``: copy the first audio stream of that file. Its packets are copied when the
+    container holds the codec (AAC into mp4/mkv/mov...), else the audio is re-encoded to AAC.
+    Audio starts at ``audio_start`` s of the source (``start_frame / source_fps`` when the video
+    is a span) and is cut at the written video's duration, to packet (copy) or frame (re-encode)
+    precision, about 20 ms for AAC.
+
+    The file is written to a hidden temporary name in the same folder (the extension kept last so
+    the muxer is chosen right) and renamed onto ``path`` by a successful :meth:`close`. On an
+    exception (``KeyboardInterrupt`` included) inside ``with``, or :meth:`abort`, the temporary
+    file is removed and an existing ``path`` is never touched. Raises ``OutputError``.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        fps: Fraction | float | int,
+        width: int,
+        height: int,
+        audio_source: str | os.PathLike[str] | None = None,
+        codec: str | None = None,
+        crf: int = 18,
+        pix_fmt: str = "yuv420p",
+        audio_start: float = 0.0,
+        preset: str = "medium",
+        metadata: dict[str, str] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        ext = self.path.suffix.lower()
+        if ext not in _MUXERS:
+            raise OutputError(f"cannot write video {self.path}: use one of {', '.join(sorted(_MUXERS))}")
+        if width < 1 or height < 1:
+            raise OutputError(f"invalid video size {width}x{height}")
+        try:
+            self.fps = Fraction(fps).limit_denominator(1001000)
+        except (TypeError, ValueError) as e:
+            raise OutputError(f"invalid frame rate {fps!r}") from e
+        if self.fps <= 0:
+            raise OutputError(f"invalid frame rate {fps!r}")
+        self.width, self.height = int(width), int(height)
+        self._format = _MUXERS[ext]
+        try:
+            fmt = av.VideoFormat(pix_fmt)
+        except (ValueError, av.error.FFmpegError) as e:
+            raise OutputError(f"unknown pixel format {pix_fmt!r}") from e
+        # Chroma subsampling: yuv420* halves both axes, yuv422* halves the width.
+        name = fmt.name
+        sub_w = 1 if name.startswith(("yuv420", "yuvj420", "nv12", "nv21", "yuv422", "yuvj422")) else 0
+        sub_h = 1 if name.startswith(("yuv420", "yuvj420", "nv12", "nv21")) else 0
+        self.out_width = self.width + (self.width % 2 if sub_w else 0)
+        self.out_height = self.height + (self.height % 2 if sub_h else 0)
+        if (self.out_width, self.out_height) != (self.width, self.height):
+            log.info(
+                "%s: padding %dx%d to %dx%d for %s",
+                self.path.name,
+                self.width,
+                self.height,
+                self.out_width,
+                self.out_height,
+                pix_fmt,
+            )
+        self._deep = max(c.bits for c in fmt.components) > 8
+        self.frames_written = 0
+        self.audio_source = Path(audio_source) if audio_source is not None else None
+        self.audio_start = max(0.0, float(audio_start))
+        self._closed = False
+
+        prepare_parent(self.path)
+        self._tmp = temp_path(self.path)
+        try:
+            self._out = av.open(str(self._tmp), mode="w", format=self._format)
+        except (av.error.FFmpegError, OSError) as e:
+            raise OutputError(f"cannot write video {self.path}: {_ff_msg(e)}") from e
+        try:
+            for k, v in (metadata or {}).items():
+                self._out.metadata[str(k)] = str(v)
+            self._vstream = self._add_video_stream(codec, crf, pix_fmt, preset)
+            self._audio: _AudioCopier | None = None
+            if self.audio_source is not None:
+                self._audio = _AudioCopier(self.audio_source, self._out, self._format, self.audio_start)
+        except BaseException:
+            self._discard()
+            raise
+
+    def _add_video_stream(self, codec: str | None, crf: int, pix_fmt: str, preset: str) -> av.VideoStream:
+        name = codec or ("mpeg4" if self._format == "avi" else "libx264")
+        if not _encoder_available(name):
+            if codec is not None:
+                raise OutputError(f"video encoder {codec!r} is not available in this FFmpeg build")
+            log.warning("libx264 is not available; encoding %s with mpeg4", self.path.name)
+            name = "mpeg4"
+        try:
+            stream = self._out.add_stream(name, rate=self.fps)
+        except (av.error.FFmpegError, ValueError) as e:
+            raise OutputError(f"cannot encode {self.path.name} with {name}: {_ff_msg(e)}") from e
+        stream.width, stream.height = self.out_width, self.out_height
+        stream.pix_fmt = pix_fmt
+        if name in ("libx264", "libx265"):
+            stream.options = {"crf": str(crf), "preset": preset}
+        elif name == "mpeg4":
+            stream.codec_context.qscale = 3
+            stream.options = {"qscale": "3"}
+        self._codec = name
+        return stream
+
+    # -- frames ----------------------------------------------------------------------------
+    def write(self, img: np.ndarray) -> None:
+        """Encode one ``(height, width, 3)`` float32 frame, values in ``[0, 1]`` (clipped)."""
+        if self._closed:
+            raise OutputError(f"{self.path}: write after close")
+        if not isinstance(img, np.ndarray) or img.shape != (self.height, self.width, 3):
+            raise OutputError(
+                f"{self.path.name}: frame must be ({self.height}, {self.width}, 3), "
+                f"got {getattr(img, 'shape', None)}"
+            )
+        src = img
+        if (self.out_width, self.out_height) != (self.width, self.height):
+            src = np.pad(
+                img,
+                ((0, self.out_height - self.height), (0, self.out_width - self.width), (0, 0)),
+                mode="edge",
+            )
+        clipped = np.clip(np.nan_to_num(src, nan=0.0), 0.0, 1.0)
+        if self._deep:
+            frame = av.VideoFrame.from_ndarray((clipped * 65535.0 + 0.5).astype(np.uint16), format="rgb48le")
+        else:
+            frame = av.VideoFrame.from_ndarray((clipped * 255.0 + 0.5).astype(np.uint8), format="rgb24")
+        frame.pts = self.frames_written
+        frame.time_base = Fraction(1) / self.fps
+        try:
+            for packet in self._vstream.encode(frame):
+                self._out.mux(packet)
+            self.frames_written += 1
+            if self._audio is not None:
+                self._audio.mux_until(float(self.frames_written / self.fps))
+        except (av.error.FFmpegError, OSError) as e:
+            raise OutputError(f"cannot write video {self.path}: {_ff_msg(e)}") from e
+
+    # -- finishing -------------------------------------------------------------------------
+    def close(self) -> None:
+        """Flush the encoders, finish the file and rename it onto ``path``."""
+        if self._closed:
+            return
+        try:
+            if self.frames_written == 0:
+                raise OutputError(f"{self.path}: no frames were written")
+            for packet in self._vstream.encode():
+                self._out.mux(packet)
+            if self._audio is not None:
+                self._audio.finish(float(self.frames_written / self.fps))
+            self._out.close()
+        except (av.error.FFmpegError, OSError) as e:
+            self._discard()
+            raise OutputError(f"cannot write video {self.path}: {_ff_msg(e)}") from e
+        except BaseException:
+            self._discard()
+            raise
+        self._closed = True
+        commit(self._tmp, self.path)
+        log.info("wrote %s: %d frames at %s fps (%s)", self.path, self.frames_written, self.fps, self._codec)
+
+    def abort(self) -> None:
+        """Stop without producing ``path``: the temporary file is removed."""
+        if not self._closed:
+            self._discard()
+
+    def _discard(self) -> None:
+        self._closed = True
+        if getattr(self, "_audio", None) is not None:
+            self._audio.close()
+        try:
+            self._out.close()
+        except Exception as e:  # the file is being thrown away; report nothing but the cause
+            log.debug("closing the discarded output %s: %s", self._tmp, e)
+        discard(self._tmp)
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class _AudioCopier:
+    """Copy (or re-encode to AAC) the first audio stream of ``source`` into ``out``, in step with the video.
+
+    Audio times are shifted by ``-start`` s; packets/frames ending before ``start`` are skipped and
+    those starting at or after the video's end are dropped.
+    """
+
+    def __init__(self, source: Path, out: av.container.OutputContainer, fmt: str, start: float) -> None:
+        self.source = source
+        self.start = start
+        self._in = _open_audio(source)
+        self._ist = self._in.streams.audio[0]
+        self._copy = self._ist.codec_context.name in _COPYABLE_AUDIO.get(fmt, set())
+        self._done = False
+        try:
+            if self._copy:
+                self._ost = out.add_stream_from_template(self._ist)
+            else:
+                rate = self._ist.codec_context.sample_rate or 48000
+                rate = (
+                    rate if rate in (8000, 16000, 22050, 24000, 32000, 44100, 48000, 88200, 96000) else 48000
+                )
+                self._ost = out.add_stream("aac", rate=rate)
+                layout = self._ist.codec_context.layout
+                channels = layout.nb_channels if layout is not None else 2
+                self._ost.layout = "mono" if channels == 1 else "stereo"
+                self._resampler = av.AudioResampler(format="fltp", layout=self._ost.layout, rate=rate)
+                self._samples = 0
+                log.info("re-encoding %s audio from %s to AAC", self._ist.codec_context.name, source.name)
+        except (av.error.FFmpegError, ValueError) as e:
+            self.close()
+            raise OutputError(f"cannot add the audio of {source.name}: {_ff_msg(e)}") from e
+        self._tb = Fraction(self._ist.time_base)
+        self._offset = round(Fraction(start) / self._tb) + (self._ist.start_time or 0)  # in source time_base
+        self._pending: av.Packet | None = None
+        self._packets = self._in.demux(self._ist)
+
+    def _next_packet(self) -> av.Packet | None:
+        if self._pending is not None:
+            p, self._pending = self._pending, None
+            return p
+        for p in self._packets:
+            if p.dts is None and p.pts is None:
+                continue  # the demuxer's empty flush packet
+            return p
+        return None
+
+    def mux_until(self, t_end: float, final: bool = False) -> None:
+        """Mux audio with output time ``< t_end`` s; with ``final`` drop the rest."""
+        if self._done:
+            return
+        out = self._ost.container
+        while True:
+            p = self._next_packet()
+            if p is None:
+                break
+            ts = p.pts if p.pts is not None else p.dts
+            rel = ts - self._offset  # output time, source time_base units
+            dur = p.duration or 0
+            if rel + dur <= 0 and rel < 0:
+                continue  # ends before the span starts
+            if float(rel * self._tb) >= t_end:
+                if not final:
+                    self._pending = p
+                break
+            if self._copy:
+                p.pts = rel if p.pts is not None else None
+                p.dts = (p.dts - self._offset) if p.dts is not None else None
+                p.stream = self._ost
+                out.mux(p)
+            else:
+                self._encode(p)
+        if final:
+            if not self._copy:
+                for packet in self._ost.encode(None):
+                    out.mux(packet)
+            self._done = True
+
+    def _encode(self, packet: av.Packet) -> None:
+        out = self._ost.container
+        for frame in self._ist.codec_context.decode(packet):
+            for rf in self._resampler.resample(frame):
+                rf.pts = self._samples
+                rf.time_base = Fraction(1, rf.sample_rate)
+                self._samples += rf.samples
+                for q in self._ost.encode(rf):
+                    out.mux(q)
+
+    def finish(self, video_duration: float) -> None:
+        """Mux the remaining audio up to the video's end and flush."""
+        try:
+            self.mux_until(video_duration, final=True)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        try:
+            self._in.close()
+        except (av.error.FFmpegError, AttributeError):
+            pass
+
+
+def _open_audio(path: Path) -> av.container.InputContainer:
+    if not path.is_file():
+        raise OutputError(f"audio source not found: {path}")
+    try:
+        container = av.open(str(path), mode="r")
+    except (av.error.FFmpegError, OSError) as e:
+        raise OutputError(f"cannot read the audio of {path}: {_ff_msg(e)}") from e
+    if not container.streams.audio:
+        container.close()
+        raise OutputError(f"{path} has no audio stream")
+    return container
