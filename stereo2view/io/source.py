@@ -418,18 +418,22 @@ def _open_stills(
     """
     lay: Layout | None = None
     swap = bool(swap_eyes)
+    first_packed: tuple[np.ndarray, np.dtype] | None = None
     if packed:
         first = Path(items[0])
-        img, _ = read_image(first)
+        first_packed = read_image(first)
+        h, w = first_packed[0].shape[:2]
         tagged = layout_from_tags(first) or (layout_from_tags(folder) if folder is not None else None)
         if _is_auto(layout) and tagged is not None:
             lay, swap = tagged[0], tagged[1] != bool(swap_eyes)
         else:
-            lay, swap = _resolve_layout(first, img.shape[1], img.shape[0], layout, swap_eyes, None)
+            lay, swap = _resolve_layout(first, w, h, layout, swap_eyes, None)
 
-    def load(item: Path | tuple[Path, Path]) -> tuple[np.ndarray, np.ndarray, np.dtype]:
+    def load(
+        item: Path | tuple[Path, Path], decoded: tuple[np.ndarray, np.dtype] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.dtype]:
         if packed:
-            img, dt = read_image(item)
+            img, dt = decoded if decoded is not None else read_image(item)
             left, right = _split(img, lay, swap, Path(item))
             return left, right, dt
         lp, rp = item if not swap_eyes else (item[1], item[0])
@@ -442,7 +446,10 @@ def _open_stills(
             )
         return left, right, max(ldt, rdt, key=lambda d: d.itemsize)
 
-    first_left, _, first_dtype = load(items[0])
+    # The first frame is decoded now (size, dtype, a clear error early) and handed to the first
+    # iteration, so a single still is read once.
+    cache: list[tuple[np.ndarray, np.ndarray, np.dtype]] = [load(items[0], first_packed)]
+    first_left, _, first_dtype = cache[0]
     eh, ew = first_left.shape[:2]
     if folder is not None:
         inputs = [folder]
@@ -477,8 +484,8 @@ def _open_stills(
     )
 
     def iterate() -> Iterator[StereoPair]:
-        for idx, item, name in zip(indices, items, names, strict=True):
-            left, right, dt = load(item)
+        for k, (idx, item, name) in enumerate(zip(indices, items, names, strict=True)):
+            left, right, dt = cache.pop() if k == 0 and cache else load(item)
             if left.shape[:2] != (eh, ew):
                 raise InputError(
                     f"frame {name}: size {left.shape[1]}x{left.shape[0]} differs from the first "

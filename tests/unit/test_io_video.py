@@ -162,3 +162,16 @@ def test_real_sbs_clip_header():
     r = VideoReader(SHARED / "sbs3d" / "MaryOculus.mp4")
     assert (r.width, r.height, r.frame_count, r.fps) == (2048, 1024, 120, 24)
     assert detect_layout(r.path, r.width, r.height, r.metadata) == (Layout.SBS, False)
+
+
+def test_ten_bit_video_reads_as_uint16(tmp_path):
+    y, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    img = np.stack([x / (W - 1), y / (H - 1), np.full_like(x, 0.3)], axis=-1)  # (H, W, 3)
+    out = tmp_path / "deep.mkv"
+    with VideoWriter(out, 24, W, H, pix_fmt="yuv420p10le") as w:
+        for _ in range(2):
+            w.write(img)
+    r = VideoReader(out)
+    assert r.dtype == np.uint16 and "10" in r.pix_fmt
+    f = next(iter(r))
+    assert f.image.dtype == np.float32 and np.abs(f.image - img).mean() < 0.01
