@@ -35,8 +35,8 @@ _DISP_COLS = (
 )
 _DISP_LEGEND = (
     "dense = Disparity.left on every GT pixel; valid = only Disparity.valid pixels (dens = % of GT pixels\n"
-    "covered); all = GT pixels, noc = non-occluded; |Δbad2| = vs plain on the same pixels (valid rows: on\n"
-    "the pixels valid in both runs)."
+    "covered); all = GT pixels, noc = non-occluded; |Δbad2| = mean over samples of |bad2 - bad2(plain)| on\n"
+    "the same pixels (valid rows: the pixels valid in both runs)."
 )
 _VIEW_COLS = (("PSNR", "psnr"), ("SSIM", "ssim"), ("PSNRb", "psnr_both"), ("SSIMb", "ssim_both"))
 

@@ -7,10 +7,12 @@ the range centre at the bottom) and a few textured rectangles at constant dispar
 ``dmax``, nearer ones drawn last. Each layer has its own multi-octave noise texture in left-view
 coordinates; view ``p`` (0 = left, 1 = right) samples it at ``x + p * d``, so the left GT is exact.
 
-Memory: ``peak_rss_mib`` is the process high-water mark (``getrusage``) after the runs,
-``rss_growth_mib`` how much the runs raised it (a lower bound of their own peak), and
-``tracemalloc_peak_mib`` the peak of traced allocations (Python and numpy; not OpenCV's or
-torch's own allocators) during one untimed warm-up run.
+Memory: ``rss_before_mib`` is the resident size with the backend and the pair loaded,
+``peak_rss_mib`` the high-water RSS (``getrusage``) over the warm-up and timed runs: on Linux the
+high-water mark is reset first (``/proc/self/clear_refs``), elsewhere it is the process's
+lifetime peak (``peak_rss_since_start``). ``tracemalloc_peak_mib`` is the peak of traced
+allocations (Python and numpy; not OpenCV's or torch's own allocators) during one untimed warm-up
+run.
 """
 
 from __future__ import annotations
@@ -91,11 +93,32 @@ def synthetic_pair(
     return StereoPair(views[0], views[1]), gt
 
 
-def _rss_mib() -> float:
+def _peak_rss_mib() -> float:
+    """Process high-water RSS (``getrusage``), MiB."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return (
-        rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
-    )  # bytes on macOS, KiB on Linux
+    return rss / 2**20 if sys.platform == "darwin" else rss / 1024.0  # bytes on macOS, KiB on Linux
+
+
+def _current_rss_mib() -> float | None:
+    """Current RSS (``VmRSS`` on Linux), MiB; None where unknown."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def _reset_peak_rss() -> bool:
+    """Reset the high-water RSS to the current RSS (Linux ``clear_refs`` 5); False if unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
 
 
 def benchmark_backend(
@@ -121,7 +144,8 @@ def benchmark_backend(
     except ValueError as exc:
         raise S2VError(str(exc)) from None
     pair, gt = synthetic_pair(width, height, drange)
-    rss_before = _rss_mib()
+    rss_before = _current_rss_mib()
+    reset = _reset_peak_rss()  # so the peak below is the estimates' own, not the scene generator's
     out: dict[str, Any] = {
         "model": name,
         "version": getattr(backend, "version", ""),
@@ -149,8 +173,9 @@ def benchmark_backend(
             "seconds": seconds,
             "median_s": float(np.median(seconds)),
             "min_s": float(min(seconds)),
-            "peak_rss_mib": _rss_mib(),
-            "rss_growth_mib": _rss_mib() - rss_before,
+            "rss_before_mib": rss_before,
+            "peak_rss_mib": _peak_rss_mib(),
+            "peak_rss_since_start": not reset,
             "dense": disparity_metrics(disp.left, gt),
             "valid": disparity_metrics(disp.left, gt, valid=disp.valid),
         }
