@@ -40,8 +40,9 @@ import numpy as np
 
 from ..disparity.postprocess import lr_check
 from ..errors import InputError
+from ..io.frames import read_image
 from ..types import DisparityRange, StereoPair
-from .readers import read_gt_map, read_image, read_png_map
+from .readers import read_gt_map, read_png_map
 
 log = logging.getLogger(__name__)
 

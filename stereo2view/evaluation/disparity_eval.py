@@ -149,6 +149,18 @@ def evaluate_sample(
     return records
 
 
+def create_backends(
+    names: Iterable[str], backend_kwargs: Mapping[str, Mapping[str, Any]] | None = None
+) -> dict[str, DisparityBackend]:
+    """Instantiate registered backends by name (``backend_kwargs[name]`` passed on); ``S2VError``
+    names the choices for an unknown one."""
+    kwargs = backend_kwargs or {}
+    try:
+        return {n: create_backend(n, **kwargs.get(n, {})) for n in names}
+    except ValueError as exc:
+        raise S2VError(str(exc)) from None
+
+
 def mean_tree(trees: list[Mapping[str, Any]]) -> dict[str, Any]:
     """Element-wise mean of nested dicts of numbers (NaN skipped; non-numeric leaves dropped)."""
     out: dict[str, Any] = {}
@@ -187,13 +199,7 @@ def evaluate_disparity(
             raise S2VError(f"unknown protocol {p!r}; choose from: {', '.join(PROTOCOLS)}")
     for d in dataset_names:
         get_dataset(d)  # fail on a bad name before any work
-    kwargs = backend_kwargs or {}
-    backends = {}
-    for name in backend_names:
-        try:
-            backends[name] = create_backend(name, **kwargs.get(name, {}))
-        except ValueError as exc:
-            raise S2VError(str(exc)) from None
+    backends = create_backends(backend_names, backend_kwargs)
     result: dict[str, Any] = {
         "config": {
             "datasets": dataset_names,

@@ -1,9 +1,8 @@
-"""File readers for evaluation data: images, PFM, integer-PNG and npz disparities.
+"""File readers for evaluation ground truth: PFM, integer-PNG and npz disparity maps.
 
-Conventions: images come back as ``(H, W, 3)`` float32 RGB in ``[0, 1]`` (8/16-bit sources),
-the layout of :class:`~stereo2view.types.StereoPair`. Disparity readers return the raw stored
-values as ``(H, W)`` float32, rows top-to-bottom; the dataset description
-(:mod:`stereo2view.evaluation.datasets`) applies the scale and the unknown-value rule.
+Convention: the readers return the raw stored values as ``(H, W)`` float32, rows top-to-bottom;
+the dataset description (:mod:`stereo2view.evaluation.datasets`) applies the scale and the
+unknown-value rule. Images are read with :func:`stereo2view.io.frames.read_image`.
 """
 
 from __future__ import annotations
@@ -18,27 +17,6 @@ import numpy as np
 from ..errors import InputError
 
 log = logging.getLogger(__name__)
-
-
-def read_image(path: str | Path) -> tuple[np.ndarray, np.dtype]:
-    """Read an 8/16-bit image file as ``(H, W, 3)`` float32 RGB in ``[0, 1]`` and its sample type.
-
-    Grey images are expanded to three channels; an alpha channel is dropped.
-    """
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError(f"cannot read image {path}")
-    dtype = img.dtype
-    if img.ndim == 2:
-        img = np.repeat(img[:, :, None], 3, axis=2)
-    img = cv2.cvtColor(img[:, :, :3], cv2.COLOR_BGR2RGB)  # (H, W, 3) RGB
-    if dtype == np.uint8:
-        out = img.astype(np.float32) / 255.0
-    elif dtype == np.uint16:
-        out = img.astype(np.float32) / 65535.0
-    else:
-        out = img.astype(np.float32)
-    return np.ascontiguousarray(out), np.dtype(dtype)
 
 
 def read_png_map(path: str | Path) -> np.ndarray:

@@ -28,9 +28,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..disparity.base import create_backend
 from ..errors import S2VError
 from ..types import DisparityRange, StereoPair
+from .disparity_eval import create_backends
 from .metrics import disparity_metrics
 
 log = logging.getLogger(__name__)
@@ -139,10 +139,7 @@ def benchmark_backend(
     drange = drange or DisparityRange(-100, 100)
     if repeat < 1:
         raise S2VError(f"repeat must be >= 1, got {repeat}")
-    try:
-        backend = create_backend(name, **(backend_kwargs or {}))
-    except ValueError as exc:
-        raise S2VError(str(exc)) from None
+    backend = create_backends([name], {name: backend_kwargs or {}})[name]
     pair, gt = synthetic_pair(width, height, drange)
     rss_before = _current_rss_mib()
     reset = _reset_peak_rss()  # so the peak below is the estimates' own, not the scene generator's

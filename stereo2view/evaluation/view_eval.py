@@ -28,14 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from ..disparity.base import create_backend
+from ..disparity.base import list_backends
 from ..disparity.postprocess import fill_from_background
 from ..errors import S2VError
 from ..synthesis.views import synthesize_view
 from ..synthesis.warp import forward_warp
 from ..types import Disparity, View
 from .datasets import EvalSample, get_dataset, iter_samples
-from .disparity_eval import mean_tree
+from .disparity_eval import create_backends, mean_tree
 from .image_metrics import psnr, ssim
 
 log = logging.getLogger(__name__)
@@ -113,14 +113,11 @@ def evaluate_views(
     spec = get_dataset(dataset)
     if not any(f.views for f in spec.samples):
         raise S2VError(f"dataset {dataset} has no extra views to synthesize; use middlebury2006")
-    kwargs = backend_kwargs or {}
-    backends = {}
-    for s in sources:
-        if s not in SPECIAL_SOURCES:
-            try:
-                backends[s] = create_backend(s, **kwargs.get(s, {}))
-            except ValueError as exc:
-                raise S2VError(f"{exc} (or gt, dissolve)") from None
+    unknown = [s for s in sources if s not in SPECIAL_SOURCES and s not in list_backends()]
+    if unknown:
+        choices = ", ".join([*SPECIAL_SOURCES, *list_backends()])
+        raise S2VError(f"unknown view source {unknown[0]!r}; choose from: {choices}")
+    backends = create_backends([s for s in sources if s not in SPECIAL_SOURCES], backend_kwargs)
     wanted = None if positions is None else [float(p) for p in positions]
     per_sample: dict[str, Any] = {}
     for sample in iter_samples(dataset, root, samples):
