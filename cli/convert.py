@@ -311,10 +311,8 @@ def main(argv: Sequence[str]) -> int:
         progress.close()
     if not args.quiet:
         secs = sum(result.seconds.values())
-        print(
-            f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})",
-            file=sys.stderr,
-        )
-        for path in result.outputs:
-            print(path)
+        print(f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})",
+              file=sys.stderr)
+    for path in result.outputs:  # stdout carries only the output paths, -q or not
+        print(path)
     return 0

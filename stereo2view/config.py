@@ -406,6 +406,10 @@ def parse_preset(text: str, name: str, origin: str) -> Preset:
         else:
             flat[key] = value
     settings = {k: parse_setting(k, v, origin) for k, v in flat.items()}
+    try:
+        synthesis_config(synthesis)
+    except S2VError as e:
+        raise S2VError(f"{origin}: {e}") from None
     return Preset(name, description, settings, dict(synthesis), origin)
 
 

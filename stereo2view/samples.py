@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -280,3 +281,41 @@ def layered_scene(
     right, _ = render(d_back, d_front)  # right(xR) shows the surface at xL = xR + d
     gt = np.where(mask_l, np.float32(d_front), np.float32(d_back)).astype(np.float32)
     return left.astype(np.float32), right.astype(np.float32), gt
+
+
+def score_exports(exr_dir: str | Path, name: str, truth: SampleTruth, frames: Iterable[int]) -> dict[str, float]:
+    """EPE / bad-2 (and the rest of :func:`~stereo2view.evaluation.metrics.disparity_metrics`) of the
+    exported ``<exr_dir>/<name>.<frame:06d>.exr`` left disparities against ``truth``, averaged
+    over ``frames`` (``d = -disparityL.x``)."""
+    from .evaluation.metrics import disparity_metrics
+    from .io.exr import read_exr
+
+    rows = []
+    for i in frames:
+        channels, _ = read_exr(Path(exr_dir) / f"{name}.{i:06d}.exr")
+        rows.append(disparity_metrics(-channels["disparityL.x"], truth.frame(i)))
+    if not rows:
+        raise S2VError(f"no EXR frames to score in {exr_dir}")
+    return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+
+
+def _main(argv: Sequence[str]) -> int:
+    """``python -m stereo2view.samples make DIR`` | ``score EXR_DIR GT_NPZ`` (used by ``make demo``)."""
+    usage = "usage: python -m stereo2view.samples make DIR | score EXR_DIR GT_NPZ"
+    if len(argv) == 2 and argv[0] == "make":
+        video, gt = make_motorcycle_clip(argv[1])
+        print(video)
+        return 0
+    if len(argv) == 3 and argv[0] == "score":
+        truth = load_truth(argv[2])
+        name = Path(argv[2]).name.removesuffix("_gt.npz")
+        m = score_exports(argv[1], name, truth, range(len(truth.x0)))
+        print(f"disparity vs ground truth over {len(truth.x0)} frames: EPE {m['epe']:.2f} px, "
+              f"bad-2.0 {m['bad2']:.1f} %, D1 {m['d1']:.1f} % (known-GT pixels, occlusions included)")
+        return 0
+    print(usage, file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))
