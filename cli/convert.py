@@ -34,7 +34,7 @@ image pair (left right) or one packed still (.jps: right eye first)."""
 
 EPILOG = f"""\
 defaults (no flags): range {DEFAULT_RANGE[0]:g}..{DEFAULT_RANGE[1]:g} px (narrowed to +-width/4 for
-  images narrower than 800 px), model sgbm, {DEFAULT_VIEWS} views evenly spaced from the left (0) to the
+  eyes narrower than 400 px), model sgbm, {DEFAULT_VIEWS} views evenly spaced from the left (0) to the
   right (1) view, --pack auto (a quilt for 3+ views, the input's own packing for 2 views, a plain
   stream for 1), output next to the first input as <stem>_s2v... (a folder <stem>_s2v/ when the
   run writes several files or EXRs). With --export and no view flags only the EXRs are written.
@@ -311,8 +311,10 @@ def main(argv: Sequence[str]) -> int:
         progress.close()
     if not args.quiet:
         secs = sum(result.seconds.values())
-        print(f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})",
-              file=sys.stderr)
+        print(
+            f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})",
+            file=sys.stderr,
+        )
     for path in result.outputs:  # stdout carries only the output paths, -q or not
         print(path)
     return 0

@@ -36,17 +36,16 @@ from .io.exr import depth_from_disparity, write_disparity_exr
 from .io.frames import find_frames, image_extensions, write_image
 from .io.layouts import default_quilt_grid, pack_pair, quilt
 from .io.source import SourceInfo, open_stereo_source
-from .io.video import VideoWriter
+from .io.video import VIDEO_EXTENSIONS, VideoWriter
 from .synthesis.views import synthesize_views
 from .types import Disparity, DisparityRange, StereoPair, View
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunResult", "OutputPlan", "plan_outputs", "run", "VIDEO_EXTENSIONS"]
+__all__ = ["RunResult", "OutputPlan", "plan_outputs", "run"]
 
 ProgressFn = Callable[[int, "int | None"], None]
 
-VIDEO_EXTENSIONS = (".mp4", ".mkv", ".mov", ".m4v", ".avi", ".webm")
 _KEEP_VIDEO_EXT = (".mp4", ".mkv", ".mov", ".m4v")
 _IMAGE_EXT_FOR = {".jps": ".png"}  # formats with a packing convention of their own -> neutral
 
@@ -121,7 +120,7 @@ def output_stem(info: SourceInfo) -> str:
 
 def _is_file_name(path: Path) -> bool:
     """``-o`` names a file (known media extension, not an existing folder), else a folder."""
-    return not path.is_dir() and path.suffix.lower() in VIDEO_EXTENSIONS + tuple(image_extensions())
+    return not path.is_dir() and path.suffix.lower() in VIDEO_EXTENSIONS | image_extensions()
 
 
 def input_image_ext(cfg: PipelineConfig, info: SourceInfo) -> str:
@@ -185,7 +184,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
     out = cfg.output.path
     streams: list[Stream] = []
     if out is not None and _is_file_name(out):
-        wanted = VIDEO_EXTENSIONS if kind == "video" else tuple(image_extensions())
+        wanted = VIDEO_EXTENSIONS if kind == "video" else image_extensions()
         if len(specs) != 1 or kind == "sequence" or out.suffix.lower() not in wanted:
             what = (
                 f"{len(specs)} outputs"

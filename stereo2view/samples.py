@@ -283,7 +283,9 @@ def layered_scene(
     return left.astype(np.float32), right.astype(np.float32), gt
 
 
-def score_exports(exr_dir: str | Path, name: str, truth: SampleTruth, frames: Iterable[int]) -> dict[str, float]:
+def score_exports(
+    exr_dir: str | Path, name: str, truth: SampleTruth, frames: Iterable[int]
+) -> dict[str, float]:
     """EPE / bad-2 (and the rest of :func:`~stereo2view.evaluation.metrics.disparity_metrics`) of the
     exported ``<exr_dir>/<name>.<frame:06d>.exr`` left disparities against ``truth``, averaged
     over ``frames`` (``d = -disparityL.x``)."""
@@ -310,8 +312,10 @@ def _main(argv: Sequence[str]) -> int:
         truth = load_truth(argv[2])
         name = Path(argv[2]).name.removesuffix("_gt.npz")
         m = score_exports(argv[1], name, truth, range(len(truth.x0)))
-        print(f"disparity vs ground truth over {len(truth.x0)} frames: EPE {m['epe']:.2f} px, "
-              f"bad-2.0 {m['bad2']:.1f} %, D1 {m['d1']:.1f} % (known-GT pixels, occlusions included)")
+        print(
+            f"disparity vs ground truth over {len(truth.x0)} frames: EPE {m['epe']:.2f} px, "
+            f"bad-2.0 {m['bad2']:.1f} %, D1 {m['d1']:.1f} % (known-GT pixels, occlusions included)"
+        )
         return 0
     print(usage, file=sys.stderr)
     return 2
