@@ -23,10 +23,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import partial
 from pathlib import Path
 from threading import Event
 from typing import Any
 
+import cv2
 import numpy as np
 
 from .config import STEREO_PACKS, PipelineConfig
@@ -34,7 +36,7 @@ from .disparity.base import create_backend
 from .errors import Cancelled, OutputError, S2VError
 from .io.exr import depth_from_disparity, write_disparity_exr
 from .io.frames import find_frames, image_extensions, write_image
-from .io.layouts import default_quilt_grid, pack_pair, quilt
+from .io.layouts import Layout, default_quilt_grid, pack_pair, quilt
 from .io.source import SourceInfo, open_stereo_source
 from .io.video import VIDEO_EXTENSIONS, VideoWriter
 from .synthesis.views import synthesize_views
@@ -148,29 +150,38 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
     stem = output_stem(info)
     base = f"{stem}_s2v"
 
+    # Half-packed inputs (HSBS/HTAB) give squeezed views: packed back into the same half layout
+    # they are only concatenated; every other output gets them at their displayed size.
+    squeezed = info.layout if info.layout is not None and info.layout.half else None
+    show = partial(_unsqueeze, layout=squeezed)
     specs: list[tuple[str, Callable[[Sequence[View]], np.ndarray], str]] = []  # (suffix, compose, label)
     if pack in STEREO_PACKS:
         if n != 2:
             raise S2VError(f"--pack {pack} needs exactly two view positions, got {n}")
-        specs.append((f"_{pack}", lambda vs, lay=pack: pack_pair(vs[0].image, vs[1].image, lay), pack))
+        if squeezed is not None and pack == squeezed.value:
+            axis = 1 if squeezed.horizontal else 0
+            compose = lambda vs: np.concatenate([vs[0].image, vs[1].image], axis=axis)  # noqa: E731
+        else:
+            compose = lambda vs: pack_pair(show(vs[0].image), show(vs[1].image), pack)  # noqa: E731
+        specs.append((f"_{pack}", compose, pack))
     elif pack == "quilt":
         cols, rows = cfg.output.quilt_grid or default_quilt_grid(n)
         if cols * rows < n:
             raise S2VError(f"{n} views do not fit a {cols}x{rows} quilt (--quilt-grid)")
-        aspect = info.eye_width / info.eye_height
-        if info.layout is not None and info.layout.half:  # squeezed eyes: name the displayed aspect
-            aspect = aspect * 2 if info.layout.horizontal else aspect / 2
+        h, w = show(np.zeros((info.eye_height, info.eye_width, 1), np.float32)).shape[:2]
         specs.append(
             (
-                f"_qs{cols}x{rows}a{aspect:.4g}",
-                lambda vs, c=cols, r=rows: quilt([v.image for v in vs], c, r)[0],
+                f"_qs{cols}x{rows}a{w / h:.4g}",
+                lambda vs: quilt([show(v.image) for v in vs], cols, rows)[0],
                 f"quilt {cols}x{rows}",
             )
         )
     elif pack in ("separate", "frames"):
         digits = len(str(n - 1))
         for i, p in enumerate(positions):
-            specs.append((f"_view{i:0{digits}d}", lambda vs, k=i: vs[k].image, f"view {i} (position {p:g})"))
+            specs.append(
+                (f"_view{i:0{digits}d}", lambda vs, k=i: show(vs[k].image), f"view {i} (position {p:g})")
+            )
 
     if is_video and pack != "frames":
         kind, ext, dtype = "video", _video_ext(cfg.input.paths[0]), np.dtype(np.uint8)
@@ -220,6 +231,16 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         image_dtype=dtype,
         frame_names=tuple(info.frame_names) if info.frame_names and not is_video else None,
     )
+
+
+def _unsqueeze(img: np.ndarray, layout: Layout | None) -> np.ndarray:
+    """A view of a half-packed input at its displayed size (twice as wide for HSBS, tall for HTAB)."""
+    if layout is None:
+        return img
+    h, w = img.shape[:2]
+    size = (2 * w, h) if layout.horizontal else (w, 2 * h)  # cv2 size is (W, H)
+    out = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+    return out[:, :, None] if out.ndim == 2 else out
 
 
 def _video_ext(path: Path) -> str:

@@ -248,3 +248,23 @@ def test_existing_output_is_replaced_only_when_complete(cli, media, tmp_path):
     assert r.rc == 1 and out.read_bytes() == b"old"
     r = cli(media["sbs_video"], *RANGE, "--positions", "0.3", "0.7", "--pack", "sbs", "-o", out, "-q")
     assert r.rc == 0 and probe(out)["frames"] == N_FRAMES
+
+
+@pytest.mark.parametrize("layout", ["tab", "hsbs"])
+def test_auto_pack_with_two_views_follows_the_input_layout(cli, media, tmp_path, layout):
+    src = media["tab_video"]
+    if layout == "hsbs":  # a half-SBS movie: eyes squeezed into one frame of one eye's size
+        from integration_media import N_FRAMES as n
+        from integration_media import scene, to_u8
+
+        from stereo2view.io.layouts import pack_pair
+        from stereo2view.samples import write_sbs_video
+
+        src = write_sbs_video(
+            tmp_path / "m_HSBS.mp4", (to_u8(pack_pair(*scene(i)[:2], "hsbs")) for i in range(n))
+        )
+    r = cli(src, *RANGE, "--preset", "comfort", "-o", tmp_path / "out", "-q")
+    assert r.rc == 0, r.stderr
+    (out,) = (tmp_path / "out").iterdir()
+    assert out.name == f"{src.stem}_s2v_{layout}{src.suffix}"
+    assert probe(out)["size"] == probe(src)["size"]
