@@ -351,9 +351,10 @@ def _frame_size(stream: Stream, info: SourceInfo, n_views: int) -> tuple[int, in
 def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | None = None) -> RunResult:
     """Run the whole job described by ``cfg``; returns what was written.
 
-    ``progress(done, total)`` is called after every frame (``total`` is ``None`` when the source
-    cannot tell). When ``stop`` is set the run stops before the next frame, removes the outputs it
-    had not finished (complete EXR/image files already written stay) and raises
+    ``progress(done, total)`` is called once before the first frame (``done = 0``) and after every
+    frame (``total`` is ``None`` when the source cannot tell). When ``stop`` is set the run stops
+    before the next frame, removes the outputs it had not finished (complete EXR/image files
+    already written stay) and raises
     :class:`~stereo2view.errors.Cancelled`. Bad input and unwritable outputs raise
     :class:`~stereo2view.errors.S2VError` subclasses.
     """
@@ -411,6 +412,8 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
                     sinks.append(stack.enter_context(_ImageSink(s, plan)))
             exr = stack.enter_context(_ExrSink(plan, cfg)) if plan.exr_dir is not None else None
             frames = iter(source)
+            if progress is not None:
+                progress(0, total)
             while True:
                 if stop is not None and stop.is_set():
                     raise Cancelled(f"interrupted after {done} frame(s); unfinished outputs removed")
