@@ -1,0 +1,170 @@
+"""Stage 1 of the method: semi-dense disparity straight from features (paper Sec. 2.1).
+
+Conventions: candidates are integer disparities ``k`` at feature scale ``a = 1/4`` for the signed
+range ``[kmin, kmax] = [floor(a*dmin), ceil(a*dmax)]``; ``d = x_L - x_R`` everywhere. The
+left-referenced cost is ``c_L(i, j, k) = s * <f_L(i, j), f_R(i, j - k)>`` and the right-referenced
+cost ``c_R(i, j, k) = s * <f_R(i, j), f_L(i, j + k)>`` (features L2-normalised, ``s`` learned).
+Candidates whose match falls outside the image get ``-inf``.
+
+Regression: ``p = softmax_k(c)``, ``k_hat = argmax p``, ``o = sum_{t=-1..1} t p(k_hat+t) / sum p``,
+``d_init = k_hat + o`` (feature px) and reliability ``r = sum_{t=-1..1} p(k_hat+t)`` in [0, 1].
+
+The cost volume is built in row chunks (a bounded number of feature rows at a time) and never
+kept: memory is flat in image height and grows only with ``width * (kmax - kmin)`` per chunk.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .features import FEATURE_NETS
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+SCALE = 4  # input px per feature px
+
+
+def candidate_range(dmin: float, dmax: float) -> tuple[int, int]:
+    """Integer feature-scale candidates covering the input-scale range ``[dmin, dmax]``."""
+    return math.floor(dmin / SCALE), math.ceil(dmax / SCALE)
+
+
+def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale: torch.Tensor,
+                 valid_width: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Left- and right-referenced cost volumes ``(B, D, h, w)``, ``D = kmax - kmin + 1``.
+
+    ``fl``, ``fr``: ``(B, C, h, w)`` normalised features. ``valid_width``: feature columns that
+    hold real image content (the rest is padding and never matched).
+    """
+    b, _, h, w = fl.shape
+    vw = w if valid_width is None else valid_width
+    # Full row correlation as a batched matmul: (B, h, xL, xR).
+    m = torch.einsum("bchx,bchy->bhxy", fl, fr) * scale
+    ks = torch.arange(kmin, kmax + 1, device=fl.device)
+    x = torch.arange(w, device=fl.device)
+    d = ks.numel()
+    col_r = x[:, None] - ks[None, :]  # (w, D): right column matched by left pixel x at k
+    ok_l = (col_r >= 0) & (col_r < vw)
+    cost_l = m.gather(3, col_r.clamp(0, w - 1).expand(b, h, w, d))  # (B, h, w, D)
+    cost_l = cost_l.masked_fill(~ok_l, float("-inf"))
+    col_l = x[:, None] + ks[None, :]  # (w, D): left column matched by right pixel x at k
+    ok_r = (col_l >= 0) & (col_l < vw)
+    cost_r = m.transpose(2, 3).gather(3, col_l.clamp(0, w - 1).expand(b, h, w, d))
+    cost_r = cost_r.masked_fill(~ok_r, float("-inf"))
+    return cost_l.permute(0, 3, 1, 2), cost_r.permute(0, 3, 1, 2)  # (B, D, h, w) each
+
+
+@dataclass
+class Regression:
+    """Per-pixel stage-1 outputs at feature scale: ``disp`` in feature px, ``r`` in [0, 1]."""
+
+    disp: torch.Tensor  # (B, h, w)
+    reliability: torch.Tensor  # (B, h, w)
+    log_prob: torch.Tensor | None = None  # (B, D, h, w), kept only for training
+
+
+def regress(cost: torch.Tensor, kmin: int, keep_log_prob: bool = False) -> Regression:
+    """Softmax, argmax and the 3-tap sub-pixel term over a ``(B, D, h, w)`` cost volume."""
+    none_valid = torch.isinf(cost).all(dim=1, keepdim=True)  # no candidate inside the image
+    cost = cost.masked_fill(none_valid, 0.0)
+    log_p = F.log_softmax(cost, dim=1)
+    p = log_p.exp()
+    idx = cost.argmax(dim=1, keepdim=True)  # (B, 1, h, w)
+    p_pad = F.pad(p, (0, 0, 0, 0, 1, 1))  # zero probability beyond the range ends
+    p_m = p_pad.gather(1, idx)
+    p_0 = p_pad.gather(1, idx + 1)
+    p_p = p_pad.gather(1, idx + 2)
+    s = p_m + p_0 + p_p
+    offset = (p_p - p_m) / s.clamp_min(1e-8)
+    disp = (idx.to(p.dtype) + kmin + offset).squeeze(1)
+    r = s.masked_fill(none_valid, 0.0).squeeze(1)
+    return Regression(disp, r, log_p if keep_log_prob else None)
+
+
+class SemiDenseNet(nn.Module):
+    """Shared feature extractor + correlation + regression, for both reference views."""
+
+    def __init__(self, features: str = "s2d_unet_v1", feature_kwargs: dict | None = None,
+                 init_scale: float = 14.0) -> None:
+        super().__init__()
+        if features not in FEATURE_NETS:
+            raise ValueError(f"unknown feature net {features!r}; known: {sorted(FEATURE_NETS)}")
+        self.config = {"features": features, "feature_kwargs": dict(feature_kwargs or {}),
+                       "init_scale": init_scale}
+        self.features = FEATURE_NETS[features](**(feature_kwargs or {}))
+        self.log_scale = nn.Parameter(torch.tensor(math.log(init_scale)))
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    @property
+    def divisor(self) -> int:
+        return self.features.divisor
+
+    def extract(self, img: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` RGB in [0, 1] (H, W multiples of ``divisor``) -> ``(B, C, H/4, W/4)``."""
+        return self.features((img - self.mean) / self.std)
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int,
+                valid_width: int | None = None) -> tuple[Regression, Regression]:
+        """Training/full-volume path: left- and right-referenced regressions with log-probs."""
+        f = self.extract(torch.cat([left, right], 0))
+        fl, fr = f.float().chunk(2, 0)
+        with torch.autocast(f.device.type, enabled=False):  # correlation stays float32
+            cl, cr = cost_volumes(fl, fr, kmin, kmax, self.log_scale.exp(), valid_width)
+        return regress(cl, kmin, keep_log_prob=True), regress(cr, kmin, keep_log_prob=True)
+
+    @torch.inference_mode()
+    def infer(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int,
+              valid_width: int | None = None, max_chunk_bytes: int = 64 << 20,
+              bf16: bool = True) -> tuple[Regression, Regression]:
+        """Inference path: features (bf16 autocast on CPU when asked), cost in row chunks."""
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            fl = self.extract(left)
+            fr = self.extract(right)
+        fl, fr = fl.float(), fr.float()
+        b, _, h, w = fl.shape
+        rows = max(1, int(max_chunk_bytes // (b * w * w * 4)))
+        scale = self.log_scale.exp()
+        outs_l, outs_r = [], []
+        for y in range(0, h, rows):
+            cl, cr = cost_volumes(fl[:, :, y : y + rows], fr[:, :, y : y + rows], kmin, kmax, scale,
+                                  valid_width)
+            outs_l.append(regress(cl, kmin))
+            outs_r.append(regress(cr, kmin))
+
+        def cat(outs: list[Regression]) -> Regression:
+            return Regression(torch.cat([o.disp for o in outs], 1),
+                              torch.cat([o.reliability for o in outs], 1))
+
+        return cat(outs_l), cat(outs_r)
+
+
+def upsample_to_input(reg: Regression, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Feature-scale regression -> ``(B, H, W)`` disparity in input px and reliability.
+
+    Bilinear, ``align_corners=False``: feature pixel ``j`` sits at input ``4j + 1.5``.
+    """
+    d = F.interpolate(reg.disp.unsqueeze(1) * SCALE, scale_factor=SCALE, mode="bilinear",
+                      align_corners=False)[:, 0, :height, :width]
+    r = F.interpolate(reg.reliability.unsqueeze(1), scale_factor=SCALE, mode="bilinear",
+                      align_corners=False)[:, 0, :height, :width]
+    return d, r
+
+
+def lr_consistent(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, tol: float) -> torch.Tensor:
+    """``(B, H, W)`` bool: the match of each reference pixel agrees within ``tol`` px.
+
+    Left reference: the match of ``x`` is ``x - d`` (``sign=-1``); right reference: ``x + d``.
+    Out-of-image matches are inconsistent.
+    """
+    w = d_ref.shape[-1]
+    x = torch.arange(w, device=d_ref.device, dtype=d_ref.dtype)
+    xm = torch.round(x + sign * d_ref)
+    inside = (xm >= 0) & (xm <= w - 1)
+    other = d_other.gather(-1, xm.clamp(0, w - 1).long())
+    return inside & ((other - d_ref).abs() <= tol)
