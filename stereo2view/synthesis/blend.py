@@ -40,28 +40,33 @@ def blend_warps(
         raise S2VError(f"warps differ in shape: {left.image.shape} vs {right.image.shape}")
     if not np.isfinite(position):
         raise S2VError(f"view position must be finite, got {position}")
-    wl0 = float(np.clip(1.0 - position, 0.0, 1.0))
-    wr0 = float(np.clip(position, 0.0, 1.0))
+    wl0 = np.float32(np.clip(1.0 - position, 0.0, 1.0))
+    wr0 = np.float32(np.clip(position, 0.0, 1.0))
     vl, vr = ~left.holes, ~right.holes
     dl, dr = left.depth_key, right.depth_key
     both = vl & vr
-    agree = both & (np.abs(dl - dr) <= agree_tol)
-    only_l = (vl & ~vr) | (both & ~agree & (dl > dr))
-    only_r = (vr & ~vl) | (both & ~agree & (dr >= dl))
+    diff = dl - dr
+    agree = both & (np.abs(diff) <= agree_tol)
+    only_l = vl & ~(vr & (agree | (diff <= 0)))  # left only, or both and the left is nearer
+    only_r = vr & ~(vl & (agree | (diff > 0)))
 
-    a = np.where(agree, wl0 * left.weight, 0.0)
-    b = np.where(agree, wr0 * right.weight, 0.0)
+    a = wl0 * left.weight
+    b = wr0 * right.weight
     tot = a + b
     # Weight 0 on both (e.g. extrapolating with an edge-weighted sample): fall back to positions.
     fallback = agree & (tot <= 0)
-    a = np.where(fallback, wl0 + 1e-6, a)
-    b = np.where(fallback, wr0 + 1e-6, b)
-    tot = np.where(agree, a + b, 1.0)
-    fl = np.where(only_l, 1.0, a / tot).astype(np.float32)
-    fr = np.where(only_r, 1.0, b / tot).astype(np.float32)
-    fl[only_r] = 0.0
-    fr[only_l] = 0.0
-    image = fl[..., None] * left.image + fr[..., None] * right.image
-    depth = fl * dl + fr * dr
+    if fallback.any():
+        a[fallback] = wl0 + np.float32(1e-6)
+        b[fallback] = wr0 + np.float32(1e-6)
+        tot[fallback] = a[fallback] + b[fallback]
+    tot[~agree] = 1.0
+    a /= tot
+    b /= tot
+    fl = np.where(agree, a, only_l).astype(np.float32, copy=False)  # (H, W)
+    fr = np.where(agree, b, only_r).astype(np.float32, copy=False)
+    image = fl[..., None] * left.image
+    image += fr[..., None] * right.image
+    depth = fl * dl
+    depth += fr * dr
     holes = ~(vl | vr)
-    return image.astype(np.float32), holes, depth.astype(np.float32)
+    return image.astype(np.float32, copy=False), holes, depth.astype(np.float32, copy=False)

@@ -87,8 +87,9 @@ def fill_holes(
     if holes.all():
         logger.warning("view has no visible pixel; filling with black")
         return np.zeros_like(image, dtype=np.float32)
+    if method == "background":
+        return _fill_background(image, holes, depth, blend_px)
     src, has_src, fg = background_side(holes, depth)
-    rows = np.arange(h)[:, None]
     out = image.astype(np.float32, copy=True)
     out[holes] = 0.0
     if method == "inpaint":
@@ -108,20 +109,43 @@ def fill_holes(
         ).astype(np.float32) * (hi / 65535.0)
         out[holes] = filled[holes]
         return out
-    copy = out[rows, src]  # (H, W, 3)
-    out = np.where(holes[..., None], copy, out)
-    empty_rows = ~has_src.all(axis=1)
+
+
+def _fill_background(image: np.ndarray, holes: np.ndarray, depth: np.ndarray, blend_px: int) -> np.ndarray:
+    """The ``"background"`` method of :func:`fill_holes`, computed at the hole pixels only."""
+    h, w = holes.shape
+    cols = np.arange(w, dtype=np.int32)
+    known = ~holes
+    li = np.where(known, cols, np.int32(-1))
+    np.maximum.accumulate(li, axis=1, out=li)  # (H, W) last known column at or left of x
+    ri = np.where(known, cols, np.int32(w))[:, ::-1]
+    ri = np.minimum.accumulate(ri, axis=1)[:, ::-1]  # (H, W) first known column at or right of x
+    hf = np.flatnonzero(holes)  # (K,) flat hole pixels
+    base = hf - hf % w  # (K,) flat index of the row start
+    lh, rh = li.ravel()[hf].astype(np.int64), ri.ravel()[hf].astype(np.int64)
+    has_l, has_r = lh >= 0, rh < w
+    d_flat = depth.reshape(-1)
+    dl = np.where(has_l, d_flat[base + np.clip(lh, 0, w - 1)], np.inf)
+    dr = np.where(has_r, d_flat[base + np.clip(rh, 0, w - 1)], np.inf)
+    src = base + np.where(has_l & (dl <= dr), lh, rh)  # (K,) background-side neighbour
+    has = has_l | has_r
+    out = image.astype(np.float32, copy=True)
+    flat = out.reshape(-1, 3)
+    flat[hf[has]] = flat[src[has]]
+    empty_rows = ~known.any(axis=1)
     if empty_rows.any():
+        flat[hf[~has]] = 0.0
         good = np.nonzero(~empty_rows)[0]
         nearest = good[np.clip(np.searchsorted(good, np.arange(h)), 0, good.size - 1)]
         prev = good[np.clip(np.searchsorted(good, np.arange(h)) - 1, 0, good.size - 1)]
         pick = np.where(np.abs(prev - np.arange(h)) < np.abs(nearest - np.arange(h)), prev, nearest)
         out[empty_rows] = out[pick[empty_rows]]
     if blend_px > 0:
+        # Vertical box mean over the filled pixels only, evaluated at the filled pixels.
         k = 2 * blend_px + 1
-        m = holes.astype(np.float32)
-        num = cv2.boxFilter(out * m[..., None], -1, (1, k), normalize=False)
-        den = cv2.boxFilter(m, -1, (1, k), normalize=False)
-        sm = num / np.maximum(den, 1e-6)[..., None]
-        out = np.where(holes[..., None], sm, out)
-    return out.astype(np.float32)
+        filled = np.zeros_like(out)
+        filled.reshape(-1, 3)[hf] = flat[hf]
+        num = cv2.boxFilter(filled, -1, (1, k), normalize=False)
+        den = cv2.boxFilter(holes.astype(np.float32), -1, (1, k), normalize=False)
+        flat[hf] = num.reshape(-1, 3)[hf] / np.maximum(den.reshape(-1)[hf], 1e-6)[:, None]
+    return out

@@ -23,7 +23,7 @@ from ..errors import S2VError
 from ..types import Disparity, StereoPair, View
 from .blend import blend_warps
 from .holes import HOLE_FILL_METHODS, fill_holes
-from .warp import forward_warp
+from .warp import PreparedWarp, prepare_warp, warp_prepared
 
 logger = logging.getLogger(__name__)
 
@@ -129,35 +129,32 @@ def synthesize_view(
         mask of pixels that neither view saw (filled from the background). Positions 0 and 1
         return copies of the source views.
     """
-    cfg = cfg or SynthesisConfig()
-    position = float(position)
-    if not np.isfinite(position):
-        raise S2VError(f"view position must be finite, got {position}")
-    if disp.shape != (pair.height, pair.width):
-        raise S2VError(
-            f"disparity is {disp.shape[1]}x{disp.shape[0]} but the frame is {pair.width}x{pair.height}"
-        )
-    no_holes = np.zeros(disp.shape, bool)
-    if position == 0.0:
-        return View(image=pair.left.copy(), holes=no_holes, position=position)
-    if position == 1.0:
-        return View(image=pair.right.copy(), holes=no_holes, position=position)
-    wl = forward_warp(
-        pair.left,
-        disp.left,
-        position,
-        source_weights(disp.left, disp.confidence, cfg),
-        cfg.edge_tol,
-        cfg.z_tol,
+    return synthesize_views(pair, disp, [position], cfg)[0]
+
+
+@dataclass(frozen=True)
+class _FrameSources:
+    """Per-frame, position-independent warp preparation of both views."""
+
+    left: PreparedWarp
+    right: PreparedWarp
+
+
+def _prepare(pair: StereoPair, disp: Disparity, cfg: SynthesisConfig) -> _FrameSources:
+    left = prepare_warp(pair.left, disp.left, source_weights(disp.left, disp.confidence, cfg), cfg.edge_tol)
+    right = prepare_warp(
+        pair.right, disp.right, source_weights(disp.right, disp.confidence_right, cfg), cfg.edge_tol
     )
-    wr = forward_warp(
-        pair.right,
-        disp.right,
-        position - 1.0,
-        source_weights(disp.right, disp.confidence_right, cfg),
-        cfg.edge_tol,
-        cfg.z_tol,
-    )
+    return _FrameSources(left, right)
+
+
+def _render(pair: StereoPair, src: _FrameSources | None, position: float, cfg: SynthesisConfig) -> View:
+    if position in (0.0, 1.0):
+        image = pair.left if position == 0.0 else pair.right
+        return View(image=image.copy(), holes=np.zeros(image.shape[:2], bool), position=position)
+    assert src is not None
+    wl = warp_prepared(src.left, position, cfg.z_tol)
+    wr = warp_prepared(src.right, position - 1.0, cfg.z_tol)
     image, holes, depth = blend_warps(wl, wr, position, cfg.agree_tol)
     image = fill_holes(image, holes, depth, cfg.hole_fill, cfg.hole_blend)
     logger.debug("view %.3f: %.2f%% holes filled", position, 100.0 * holes.mean())
@@ -167,5 +164,19 @@ def synthesize_view(
 def synthesize_views(
     pair: StereoPair, disp: Disparity, positions: Sequence[float], cfg: SynthesisConfig | None = None
 ) -> list[View]:
-    """:func:`synthesize_view` for each of ``positions``, in order."""
-    return [synthesize_view(pair, disp, p, cfg) for p in positions]
+    """:func:`synthesize_view` for each of ``positions``, in order.
+
+    The position-independent work (edge weights, surface connectivity of both views) is done once
+    for the frame, so each further view costs only its two warps, the blend and the hole filling.
+    """
+    cfg = cfg or SynthesisConfig()
+    positions = [float(p) for p in positions]
+    for p in positions:
+        if not np.isfinite(p):
+            raise S2VError(f"view position must be finite, got {p}")
+    if disp.shape != (pair.height, pair.width):
+        raise S2VError(
+            f"disparity is {disp.shape[1]}x{disp.shape[0]} but the frame is {pair.width}x{pair.height}"
+        )
+    src = _prepare(pair, disp, cfg) if any(p not in (0.0, 1.0) for p in positions) else None
+    return [_render(pair, src, p, cfg) for p in positions]

@@ -99,3 +99,18 @@ def test_fill_holes_from_background_side_never_foreground():
     # Runs touching the border take their one neighbour.
     out = fill_holes(im, np.array([[True, False, False, False, False, True]]), depth)
     np.testing.assert_allclose(out[0, [0, 5]], [[0.0] * 3, [0.1] * 3], atol=1e-6)
+
+
+def test_prepared_warp_matches_forward_warp_for_several_shifts():
+    from stereo2view.synthesis.warp import prepare_warp, warp_prepared
+
+    rng = np.random.default_rng(5)
+    im = img(6, 40, seed=5)
+    d = np.repeat(rng.integers(0, 4, (6, 8)).astype(np.float32) * 2.5, 5, axis=1)  # steps and plateaus
+    wt = rng.uniform(0.05, 1, (6, 40)).astype(np.float32)
+    prep = prepare_warp(im, d, wt)
+    for shift in (0.5, -0.25, 1.25, -1.25):
+        a, b = forward_warp(im, d, shift, wt), warp_prepared(prep, shift)
+        assert (a.holes == b.holes).all()
+        np.testing.assert_array_equal(a.image, b.image)
+        assert (b.image[b.holes] == 0).all() and (b.weight[~b.holes] > 0).all()
