@@ -51,6 +51,8 @@ class SemiDenseBackend:
         self.net = SemiDenseNet(**card["config"])
         self.net.load_state_dict(state)
         self.net.eval()
+        if bf16:
+            self.net.freeze_for_inference()
         self.tau, self.lr_tol, self.bf16 = tau, lr_tol, bf16
         self.version = f"{weights}@{card['sha256'][:12]}"
 
@@ -62,7 +64,8 @@ class SemiDenseBackend:
         div = self.net.divisor
         left, right = _to_tensor(pair.left, div), _to_tensor(pair.right, div)
         kmin, kmax = candidate_range(drange.dmin, drange.dmax)
-        reg_l, reg_r = self.net.infer(left, right, kmin, kmax, valid_width=math.ceil(w / 4), bf16=self.bf16)
+        reg_l, reg_r = self.net.infer(left, right, kmin, kmax, valid_width=math.ceil(w / 4),
+                                      bf16=self.bf16, fused=self.bf16)
         with torch.inference_mode():
             dl, rl = upsample_to_input(reg_l, h, w)
             dr, rr = upsample_to_input(reg_r, h, w)

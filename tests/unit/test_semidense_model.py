@@ -37,8 +37,8 @@ def test_cost_volume_peaks_at_the_true_signed_disparity(k):
     xs = torch.arange(24)
     inside_l = (xs - k >= 0) & (xs - k < 24)
     inside_r = (xs + k >= 0) & (xs + k < 24)
-    assert torch.allclose(reg_l.disp[0][:, inside_l], torch.full_like(reg_l.disp[0][:, inside_l], k), atol=0.05)
-    assert torch.allclose(reg_r.disp[0][:, inside_r], torch.full_like(reg_r.disp[0][:, inside_r], k), atol=0.05)
+    assert ((reg_l.disp[0][:, inside_l] - k).abs() < 0.05).all()
+    assert ((reg_r.disp[0][:, inside_r] - k).abs() < 0.05).all()
     assert (reg_l.reliability[0][:, inside_l] > 0.99).all()
 
 
@@ -124,3 +124,20 @@ def test_infer_is_flat_in_range_memory_layout():
     x = torch.rand(1, 3, 32, 64)
     reg_l, _ = net.infer(x, x, -8, 8)
     assert np.isfinite(reg_l.disp.numpy()).all()
+
+
+def test_fused_bf16_inference_matches_float32():
+    torch.manual_seed(1)
+    net = SemiDenseNet()
+    # Non-trivial batch-norm statistics so folding them matters.
+    net.train()
+    with torch.no_grad():
+        for _ in range(3):
+            net.extract(torch.rand(2, 3, 64, 128))
+    net.eval()
+    left = torch.rand(1, 3, 64, 128)
+    right = torch.roll(left, -8, dims=-1)
+    ref, _ = net.infer(left, right, -4, 4, bf16=False)
+    fast, _ = net.infer(left, right, -4, 4, fused=True)
+    agree = ((ref.disp - fast.disp).abs() < 0.25).float().mean()
+    assert agree > 0.9

@@ -9,12 +9,13 @@ Candidates whose match falls outside the image get ``-inf``.
 Regression: ``p = softmax_k(c)``, ``k_hat = argmax p``, ``o = sum_{t=-1..1} t p(k_hat+t) / sum p``,
 ``d_init = k_hat + o`` (feature px) and reliability ``r = sum_{t=-1..1} p(k_hat+t)`` in [0, 1].
 
-The cost volume is built in row chunks (a bounded number of feature rows at a time) and never
-kept: memory is flat in image height and grows only with ``width * (kmax - kmin)`` per chunk.
+The cost volume is built in row chunks (a bounded number of feature rows at a time, each matched
+in column blocks) and never kept: memory is flat in image height and bounded per chunk.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -34,6 +35,30 @@ def candidate_range(dmin: float, dmax: float) -> tuple[int, int]:
     return math.floor(dmin / SCALE), math.ceil(dmax / SCALE)
 
 
+def _band_correlation(fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int,
+                      block: int = 64) -> torch.Tensor:
+    """``c(b, k, i, x) = <fa(i, x), fb(i, x - k)>`` for ``k`` in ``[kmin, kmax]``: ``(B, D, h, w)``.
+
+    Column blocks of ``block`` pixels are matched against the window of ``block + D - 1`` columns
+    they can reach with one matmul each (BLAS speed, about 2x redundant work), then the band is
+    gathered. Columns outside ``fb`` read zeros (masked by the caller).
+    """
+    b, _, h, w = fa.shape
+    d = kmax - kmin + 1
+    a = fa.permute(0, 2, 3, 1)  # (B, h, w, C)
+    pad_l, pad_r = max(kmax, 0), max(-kmin, 0) + block
+    bp = F.pad(fb.permute(0, 2, 3, 1), (0, 0, pad_l, pad_r))  # (B, h, pad_l + w + pad_r, C)
+    ks = torch.arange(kmin, kmax + 1, device=fa.device)
+    out = []
+    for x0 in range(0, w, block):
+        n = min(block, w - x0)
+        r0 = x0 - kmax + pad_l  # first reachable column of fb, in padded coordinates
+        m = torch.matmul(a[:, :, x0 : x0 + n], bp[:, :, r0 : r0 + n + d - 1].transpose(-1, -2))
+        idx = torch.arange(n, device=fa.device)[:, None] - ks[None, :] + kmax  # (n, D)
+        out.append(m.gather(3, idx.expand(b, h, n, d)))  # (B, h, n, D)
+    return torch.cat(out, 2).permute(0, 3, 1, 2)  # (B, D, h, w)
+
+
 def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale: torch.Tensor,
                  valid_width: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Left- and right-referenced cost volumes ``(B, D, h, w)``, ``D = kmax - kmin + 1``.
@@ -41,22 +66,18 @@ def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale
     ``fl``, ``fr``: ``(B, C, h, w)`` normalised features. ``valid_width``: feature columns that
     hold real image content (the rest is padding and never matched).
     """
-    b, _, h, w = fl.shape
+    w = fl.shape[-1]
     vw = w if valid_width is None else valid_width
-    # Full row correlation as a batched matmul: (B, h, xL, xR).
-    m = torch.einsum("bchx,bchy->bhxy", fl, fr) * scale
     ks = torch.arange(kmin, kmax + 1, device=fl.device)
     x = torch.arange(w, device=fl.device)
-    d = ks.numel()
-    col_r = x[:, None] - ks[None, :]  # (w, D): right column matched by left pixel x at k
-    ok_l = (col_r >= 0) & (col_r < vw)
-    cost_l = m.gather(3, col_r.clamp(0, w - 1).expand(b, h, w, d))  # (B, h, w, D)
-    cost_l = cost_l.masked_fill(~ok_l, float("-inf"))
-    col_l = x[:, None] + ks[None, :]  # (w, D): left column matched by right pixel x at k
-    ok_r = (col_l >= 0) & (col_l < vw)
-    cost_r = m.transpose(2, 3).gather(3, col_l.clamp(0, w - 1).expand(b, h, w, d))
-    cost_r = cost_r.masked_fill(~ok_r, float("-inf"))
-    return cost_l.permute(0, 3, 1, 2), cost_r.permute(0, 3, 1, 2)  # (B, D, h, w) each
+    cost_l = _band_correlation(fl, fr, kmin, kmax) * scale
+    col_r = x[None, :] - ks[:, None]  # (D, w): right column matched by left pixel x at k
+    cost_l = cost_l.masked_fill(~((col_r >= 0) & (col_r < vw))[None, :, None], float("-inf"))
+    # Right reference: c_R(x, k) = <f_R(x), f_L(x + k)>, the band of (fr, fl) at -k, flipped.
+    cost_r = _band_correlation(fr, fl, -kmax, -kmin).flip(1) * scale
+    col_l = x[None, :] + ks[:, None]  # (D, w): left column matched by right pixel x at k
+    cost_r = cost_r.masked_fill(~((col_l >= 0) & (col_l < vw))[None, :, None], float("-inf"))
+    return cost_l, cost_r
 
 
 @dataclass
@@ -118,17 +139,44 @@ class SemiDenseNet(nn.Module):
             cl, cr = cost_volumes(fl, fr, kmin, kmax, self.log_scale.exp(), valid_width)
         return regress(cl, kmin, keep_log_prob=True), regress(cr, kmin, keep_log_prob=True)
 
+    def freeze_for_inference(self) -> None:
+        """Build a bf16, channels-last copy of the extractor with batch norm folded into the convs.
+
+        Used by :meth:`infer` with ``fused=True``; call again after changing the weights.
+        """
+        from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+        fast = copy.deepcopy(self.features).eval()
+        for mod in fast.modules():
+            if isinstance(mod, nn.Sequential) and len(mod) >= 2 and isinstance(mod[0], nn.Conv2d) \
+                    and isinstance(mod[1], nn.BatchNorm2d):
+                mod[0] = fuse_conv_bn_eval(mod[0], mod[1])
+                mod[1] = nn.Identity()
+        self._fast = fast.to(dtype=torch.bfloat16, memory_format=torch.channels_last)
+
+    def _extract_fused(self, img: torch.Tensor) -> torch.Tensor:
+        x = ((img - self.mean) / self.std).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        # The extractor normalises in float32 itself; return a plain contiguous float32 tensor.
+        return self._fast(x).contiguous()
+
     @torch.inference_mode()
     def infer(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int,
               valid_width: int | None = None, max_chunk_bytes: int = 64 << 20,
-              bf16: bool = True) -> tuple[Regression, Regression]:
-        """Inference path: features (bf16 autocast on CPU when asked), cost in row chunks."""
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            fl = self.extract(left)
-            fr = self.extract(right)
+              bf16: bool = True, fused: bool = False) -> tuple[Regression, Regression]:
+        """Inference path: features in bf16 when asked (autocast, or the folded bf16 copy from
+        :meth:`freeze_for_inference` with ``fused=True``), float32 cost in row chunks."""
+        if fused:
+            if getattr(self, "_fast", None) is None:
+                self.freeze_for_inference()
+            fl, fr = self._extract_fused(left), self._extract_fused(right)
+        else:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                fl = self.extract(left)
+                fr = self.extract(right)
         fl, fr = fl.float(), fr.float()
         b, _, h, w = fl.shape
-        rows = max(1, int(max_chunk_bytes // (b * w * w * 4)))
+        d = kmax - kmin + 1
+        rows = max(1, int(max_chunk_bytes // (b * w * d * 4 * 6)))  # ~6 live (B, D, rows, w) buffers
         scale = self.log_scale.exp()
         outs_l, outs_r = [], []
         for y in range(0, h, rows):
