@@ -188,6 +188,20 @@ def build_parser() -> argparse.ArgumentParser:
         "confidence (confidence.L, mask.L), depth (depth.Z, needs --focal-px and --baseline)",
     )
     g.add_argument(
+        "--preview",
+        action="store_true",
+        help="also write preview PNGs (disparity and confidence with a px/0..1 colour bar, semi-dense "
+        "mask, views with their holes, a contact sheet) of a few frames into <output folder>/preview/ "
+        "(<name>_preview/ beside a single output file); the disparity colour scale is the search range",
+    )
+    g.add_argument(
+        "--preview-every",
+        type=_pos_int,
+        metavar="N",
+        help="preview the first frame and every Nth processed frame after it (implies --preview; "
+        "default: about 5 previews per run, each frame of a run of up to 5 frames)",
+    )
+    g.add_argument(
         "-o",
         "--output",
         metavar="PATH",
@@ -227,6 +241,8 @@ _SETTING_KEYS = (
     "pack",
     "quilt_grid",
     "export",
+    "preview",
+    "preview_every",
     "focal_px",
     "baseline",
     "disparity_at_infinity",

@@ -181,12 +181,16 @@ class OutputConfig:
     ``pack``: one of :data:`PACKS`; ``auto`` = the input's own packing for two views, a quilt
     for three or more, one plain stream for one view. ``export``: subset of :data:`EXPORTS`.
     ``quilt_grid``: ``(cols, rows)`` or ``None`` for the default grid.
+    ``preview``: also write preview PNGs (:mod:`stereo2view.preview`) of some frames;
+    ``preview_every``: every Nth processed frame from the first (``None``: about 5 per run).
     """
 
     path: Path | None = None
     pack: str = "auto"
     export: tuple[str, ...] = ()
     quilt_grid: tuple[int, int] | None = None
+    preview: bool = False
+    preview_every: int | None = None
 
     def __post_init__(self) -> None:
         if self.path is not None:
@@ -198,6 +202,8 @@ class OutputConfig:
             raise S2VError(f"unknown --export {bad[0]!r}; choose from: {', '.join(EXPORTS)}")
         if self.quilt_grid is not None and (len(self.quilt_grid) != 2 or min(self.quilt_grid) < 1):
             raise S2VError(f"quilt grid must be COLSxROWS with both >= 1, got {self.quilt_grid}")
+        if self.preview_every is not None and self.preview_every < 1:
+            raise S2VError(f"--preview-every must be >= 1, got {self.preview_every}")
 
 
 @dataclass(frozen=True)
@@ -306,6 +312,8 @@ SETTINGS: dict[str, Setting] = {
     "pack": Setting("output", _str, "--pack"),
     "export": Setting("output", _names, "--export"),
     "quilt_grid": Setting("output", _grid, "--quilt-grid"),
+    "preview": Setting("output", _bool, "--preview"),
+    "preview_every": Setting("output", _int, "--preview-every"),
     "focal_px": Setting("camera", _opt_float, "--focal-px"),
     "baseline": Setting("camera", _opt_float, "--baseline"),
     "disparity_at_infinity": Setting("camera", _opt_float, "--disparity-at-infinity"),
@@ -511,7 +519,12 @@ def config_from_settings(
         disparity_at_infinity=s.get("disparity_at_infinity", 0.0),
     )
     out = OutputConfig(
-        path=Path(output) if output else None, pack=pack, export=export, quilt_grid=s.get("quilt_grid")
+        path=Path(output) if output else None,
+        pack=pack,
+        export=export,
+        quilt_grid=s.get("quilt_grid"),
+        preview=bool(s.get("preview", False)) or "preview_every" in s,  # --preview-every N implies it
+        preview_every=s.get("preview_every"),
     )
     return PipelineConfig(
         input=inp,

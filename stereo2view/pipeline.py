@@ -39,6 +39,7 @@ from .io.frames import find_frames, image_extensions, write_image
 from .io.layouts import Layout, default_quilt_grid, pack_pair, quilt
 from .io.source import SourceInfo, open_stereo_source
 from .io.video import VIDEO_EXTENSIONS, VideoWriter
+from .preview import frame_previews
 from .synthesis.views import synthesize_views
 from .types import Disparity, DisparityRange, StereoPair, View
 
@@ -91,11 +92,13 @@ class OutputPlan:
     image_ext: str
     image_dtype: np.dtype
     frame_names: tuple[str, ...] | None = None  # names of image-sequence frames (frame inputs)
+    preview_dir: Path | None = None  # --preview PNGs
 
     @property
     def paths(self) -> tuple[Path, ...]:
         out = tuple(s.path for s in self.streams)
-        return out + ((self.exr_dir,) if self.exr_dir is not None else ())
+        out += (self.exr_dir,) if self.exr_dir is not None else ()
+        return out + ((self.preview_dir,) if self.preview_dir is not None else ())
 
 
 def _resolve_pack(pack: str, n_views: int, info: SourceInfo) -> str:
@@ -222,6 +225,16 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         for suffix, compose, label in specs:
             path = folder / (f"{base}{suffix}" if kind == "sequence" else f"{base}{suffix}{ext}")
             streams.append(Stream(path, kind, compose, label))
+    # --preview: "preview/" inside an output folder; beside a single output file (or next to the
+    # input) a folder of its own, "<name>_preview/".
+    preview_dir = None
+    if cfg.output.preview:
+        if out is not None and _is_file_name(out):
+            preview_dir = out.parent / f"{out.stem}_preview"
+        elif out is None and folder == Path(cfg.input.paths[0]).absolute().parent:
+            preview_dir = folder / f"{base}_preview"
+        else:
+            preview_dir = folder / "preview"
     return OutputPlan(
         pack=pack,
         streams=tuple(streams),
@@ -230,6 +243,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         image_ext=ext,
         image_dtype=dtype,
         frame_names=tuple(info.frame_names) if info.frame_names and not is_video else None,
+        preview_dir=preview_dir,
     )
 
 
@@ -329,6 +343,32 @@ class _ExrSink:
         write_disparity_exr(path, disp, channels, depth=depth, metadata=meta)
 
 
+class _PreviewSink:
+    """``--preview``: PNGs of :func:`stereo2view.preview.frame_previews` for the first processed
+    frame and every ``every``-th after it, ``<name>.<frame:06d>.<kind>.png`` (kind: disparity,
+    confidence, mask, views, sheet). Default ``every``: about 5 previews over a known frame count
+    (each frame when there are at most 5), else every 250th frame."""
+
+    def __init__(self, plan: OutputPlan, cfg: PipelineConfig, total: int | None):
+        self.dir, self.name, self.count = plan.preview_dir, plan.exr_name, 0
+        self.every = cfg.output.preview_every or (max(1, -(-total // 5)) if total else 250)
+
+    def __enter__(self):
+        _mkdir(self.dir)
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def write(self, pair: StereoPair, disp: Disparity, views: Sequence[View]) -> None:
+        k, self.count = self.count, self.count + 1
+        if k % self.every:
+            return
+        for kind, img in frame_previews(pair, disp, views).items():
+            path = self.dir / f"{self.name}.{pair.index:06d}.{kind}.png"
+            write_image(path, img.astype(np.float32) / 255.0, np.uint8)
+
+
 def _mkdir(path: Path) -> None:
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -399,6 +439,8 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
             log.info(
                 "EXR (%s) -> %s", ",".join(cfg.output.export), plan.exr_dir / f"{plan.exr_name}.NNNNNN.exr"
             )
+        if plan.preview_dir is not None:
+            log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.exr_name}.NNNNNN.<kind>.png")
 
         done = 0
         with contextlib.ExitStack() as stack:
@@ -411,6 +453,9 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
                 else:
                     sinks.append(stack.enter_context(_ImageSink(s, plan)))
             exr = stack.enter_context(_ExrSink(plan, cfg)) if plan.exr_dir is not None else None
+            preview = (
+                stack.enter_context(_PreviewSink(plan, cfg, total)) if plan.preview_dir is not None else None
+            )
             frames = iter(source)
             if progress is not None:
                 progress(0, total)
@@ -435,6 +480,8 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
                 seconds["encode"] += t4 - t3
                 if exr is not None:
                     exr.write(pair, disp)
+                if preview is not None:
+                    preview.write(pair, disp, views)
                 seconds["export"] += time.perf_counter() - t4
                 done += 1
                 if progress is not None:
