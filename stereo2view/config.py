@@ -57,7 +57,8 @@ STEREO_PACKS = ("sbs", "hsbs", "tab", "htab")
 PACKS = ("auto", *STEREO_PACKS, "quilt", "separate", "frames", "none")
 EXPORTS = ("disparity", "confidence", "depth")
 
-#: Search range used when neither ``--range`` nor a preset sets one (a 3D movie's signed range).
+#: Fallback of the automatic range (no ``--range``, or ``--range auto``) when an input gives too
+#: few feature matches (a 3D movie's signed range).
 #: It is narrowed to fit images narrower than 4x its extent (see :meth:`DisparityConfig.range_for`).
 DEFAULT_RANGE = (-100.0, 100.0)
 #: Number of evenly spaced views when neither ``--views`` nor ``--positions`` is set.
@@ -111,7 +112,9 @@ class InputConfig:
 class DisparityConfig:
     """Disparity stage: registered backend ``model`` and the signed search ``range``.
 
-    ``range=None`` means the default :data:`DEFAULT_RANGE`, narrowed for small images.
+    ``range=None`` means automatic (``--range auto``, also without ``--range``): the pipeline
+    estimates it from a few frames (:mod:`stereo2view.disparity.autorange`) and falls back to
+    :meth:`range_for` (the default :data:`DEFAULT_RANGE`, narrowed for small images).
     ``options``: extra keyword arguments for the backend factory.
     """
 
@@ -242,6 +245,13 @@ def _float_pair(v: Any) -> tuple[float, float]:
     return vals  # type: ignore[return-value]
 
 
+def _range(v: Any) -> tuple[float, float] | str:
+    """``MIN MAX`` or ``"auto"`` (estimated from the input, see stereo2view.disparity.autorange)."""
+    if isinstance(v, str) and v.strip().lower() == "auto":
+        return "auto"
+    return _float_pair(v)
+
+
 def _floats(v: Any) -> tuple[float, ...]:
     if isinstance(v, (int, float)):
         return (float(v),)
@@ -306,7 +316,7 @@ SETTINGS: dict[str, Setting] = {
     "frames": Setting("input", _int, "--frames"),
     "step": Setting("input", _int, "--step"),
     "model": Setting("disparity", _str, "--model"),
-    "range": Setting("disparity", _float_pair, "--range"),
+    "range": Setting("disparity", _range, "--range"),
     "views": Setting("views", _int, "--views"),
     "positions": Setting("views", _floats, "--positions"),
     "pack": Setting("output", _str, "--pack"),
@@ -492,8 +502,8 @@ def config_from_settings(
         frames=s.get("frames"),
         step=s.get("step", 1),
     )
-    drange = None
-    if "range" in s:
+    drange = None  # no range, or "auto": estimated from the input by the pipeline
+    if "range" in s and s["range"] != "auto":
         try:
             drange = DisparityRange(*s["range"])
         except ValueError as e:

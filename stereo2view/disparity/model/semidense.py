@@ -37,7 +37,7 @@ def candidate_range(dmin: float, dmax: float) -> tuple[int, int]:
 
 def _band_correlation(fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int,
                       block: int = 64) -> torch.Tensor:
-    """``c(b, k, i, x) = <fa(i, x), fb(i, x - k)>`` for ``k`` in ``[kmin, kmax]``: ``(B, D, h, w)``.
+    """``c(b, i, x, k) = <fa(i, x), fb(i, x - k)>`` for ``k`` in ``[kmin, kmax]``: ``(B, h, w, D)``.
 
     Column blocks of ``block`` pixels are matched against the window of ``block + D - 1`` columns
     they can reach with one matmul each (BLAS speed, about 2x redundant work), then the band is
@@ -45,7 +45,7 @@ def _band_correlation(fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int,
     """
     b, _, h, w = fa.shape
     d = kmax - kmin + 1
-    a = fa.permute(0, 2, 3, 1)  # (B, h, w, C)
+    a = fa.permute(0, 2, 3, 1).contiguous()  # (B, h, w, C)
     pad_l, pad_r = max(kmax, 0), max(-kmin, 0) + block
     bp = F.pad(fb.permute(0, 2, 3, 1), (0, 0, pad_l, pad_r))  # (B, h, pad_l + w + pad_r, C)
     ks = torch.arange(kmin, kmax + 1, device=fa.device)
@@ -56,7 +56,7 @@ def _band_correlation(fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int,
         m = torch.matmul(a[:, :, x0 : x0 + n], bp[:, :, r0 : r0 + n + d - 1].transpose(-1, -2))
         idx = torch.arange(n, device=fa.device)[:, None] - ks[None, :] + kmax  # (n, D)
         out.append(m.gather(3, idx.expand(b, h, n, d)))  # (B, h, n, D)
-    return torch.cat(out, 2).permute(0, 3, 1, 2)  # (B, D, h, w)
+    return torch.cat(out, 2)  # (B, h, w, D); callers permute (a view) to (B, D, h, w)
 
 
 def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale: torch.Tensor,
@@ -70,11 +70,11 @@ def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale
     vw = w if valid_width is None else valid_width
     ks = torch.arange(kmin, kmax + 1, device=fl.device)
     x = torch.arange(w, device=fl.device)
-    cost_l = _band_correlation(fl, fr, kmin, kmax) * scale
+    cost_l = (_band_correlation(fl, fr, kmin, kmax) * scale).permute(0, 3, 1, 2)  # (B, D, h, w)
     col_r = x[None, :] - ks[:, None]  # (D, w): right column matched by left pixel x at k
     cost_l = cost_l.masked_fill(~((col_r >= 0) & (col_r < vw))[None, :, None], float("-inf"))
     # Right reference: c_R(x, k) = <f_R(x), f_L(x + k)>, the band of (fr, fl) at -k, flipped.
-    cost_r = _band_correlation(fr, fl, -kmax, -kmin).flip(1) * scale
+    cost_r = (_band_correlation(fr, fl, -kmax, -kmin).flip(-1) * scale).permute(0, 3, 1, 2)
     col_l = x[None, :] + ks[:, None]  # (D, w): left column matched by right pixel x at k
     cost_r = cost_r.masked_fill(~((col_l >= 0) & (col_l < vw))[None, :, None], float("-inf"))
     return cost_l, cost_r
