@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from .config import STEREO_PACKS, PipelineConfig
+from .disparity.autorange import estimate_input_range
 from .disparity.base import create_backend
 from .errors import Cancelled, OutputError, S2VError
 from .io.exr import depth_from_disparity, write_disparity_exr
@@ -416,6 +417,8 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
     ) as source:
         info = source.info
         drange = cfg.disparity.range_for(info.eye_width)
+        if cfg.disparity.range is None:  # no --range, or --range auto; drange is the fallback
+            drange = estimate_input_range(ic, info, fallback=drange).range
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
         positions = cfg.views.positions if plan.streams else ()
         total = info.frame_count
