@@ -33,8 +33,9 @@ frames (left/ + right/ subfolders, *_L/*_R or *.left/*.right names, or packed fr
 image pair (left right) or one packed still (.jps: right eye first)."""
 
 EPILOG = f"""\
-defaults (no flags): range {DEFAULT_RANGE[0]:g}..{DEFAULT_RANGE[1]:g} px (narrowed to +-width/4 for
-  eyes narrower than 400 px), model sgbm, {DEFAULT_VIEWS} views evenly spaced from the left (0) to the
+defaults (no flags): range auto (feature matches on 5 frames plus a safety margin, shown on stderr;
+  {DEFAULT_RANGE[0]:g}..{DEFAULT_RANGE[1]:g} px, narrowed to +-width/4 for eyes narrower than 400 px, when
+  too few matches), model sgbm, {DEFAULT_VIEWS} views evenly spaced from the left (0) to the
   right (1) view, --pack auto (a quilt for 3+ views, the input's own packing for 2 views, a plain
   stream for 1), output next to the first input as <stem>_s2v... (a folder <stem>_s2v/ when the
   run writes several files or EXRs). With --export and no view flags only the EXRs are written.
@@ -140,9 +141,11 @@ def build_parser() -> argparse.ArgumentParser:
         nargs=2,
         type=float,
         metavar=("MIN", "MAX"),
-        help=f"signed disparity search range in px, d = x_left - x_right "
-        f"(default {DEFAULT_RANGE[0]:g} {DEFAULT_RANGE[1]:g})",
+        help="signed disparity search range in px, d = x_left - x_right, or 'auto' (the default): "
+        "estimated from sparse feature matches on 5 frames plus a safety margin (see "
+        "'stereo2view analyze' for a per-shot report)",
     )
+    g.add_argument("--range-auto", dest="range", action="store_const", const="auto", help=S)
     g.add_argument(
         "--model",
         choices=sorted(backends),
@@ -299,10 +302,26 @@ def _stop_on_sigint(stop: threading.Event):
         signal.signal(signal.SIGINT, previous)
 
 
+def _range_auto(argv: Sequence[str]) -> list[str]:
+    """``--range auto`` / ``--range=auto`` -> the hidden ``--range-auto`` (``--range`` takes 2 numbers)."""
+    out: list[str] = []
+    for arg in argv:
+        if out and out[-1] == "--range" and arg.lower() == "auto":
+            out[-1] = "--range-auto"
+        elif arg.lower() == "--range=auto":
+            out.append("--range-auto")
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: Sequence[str]) -> int:
     parser = build_parser()
-    args = parser.parse_args(list(argv))
+    args = parser.parse_args(_range_auto(argv))
     setup_logging(args.quiet, args.verbose, args.debug)
+    if not args.quiet:  # the automatic range's choice is always shown (stderr)
+        auto_log = logging.getLogger("stereo2view.disparity.autorange")
+        auto_log.setLevel(min(auto_log.getEffectiveLevel(), logging.INFO))
     if len(args.inputs) > 2:
         parser.error(
             f"give one packed input or two inputs (left right), got {len(args.inputs)}: "
