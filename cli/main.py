@@ -22,6 +22,7 @@ PROG = "stereo2view"
 #: Subcommand name -> module exposing ``register(subparsers)``. Missing modules are skipped.
 SUBCOMMANDS = {
     "presets": "stereo2view.cli.presets_cmd",
+    "analyze": "stereo2view.cli.analyze_cmd",
     "eval": "stereo2view.cli.eval_cmd",
     "train": "stereo2view.cli.train_cmd",
 }
