@@ -152,6 +152,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="disparity backend (default sgbm): " + "; ".join(f"{k}: {v}" for k, v in backends.items()),
     )
 
+    g.add_argument(
+        "--temporal",
+        choices=("auto", "on", "off"),
+        help="temporal filtering of the disparities: static content stops flickering "
+        "(default auto: on for videos and frame folders, off for one pair)",
+    )
+
     g = p.add_argument_group("views")
     v = g.add_mutually_exclusive_group()
     v.add_argument(
@@ -239,6 +246,7 @@ _SETTING_KEYS = (
     "step",
     "range",
     "model",
+    "temporal",
     "views",
     "positions",
     "pack",

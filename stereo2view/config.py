@@ -43,6 +43,8 @@ __all__ = [
     "ViewsConfig",
     "CameraConfig",
     "OutputConfig",
+    "TemporalConfig",
+    "ResumeConfig",
     "PipelineConfig",
     "Preset",
     "list_presets",
@@ -56,6 +58,9 @@ LAYOUTS = ("auto", "sbs", "hsbs", "tab", "htab")
 STEREO_PACKS = ("sbs", "hsbs", "tab", "htab")
 PACKS = ("auto", *STEREO_PACKS, "quilt", "separate", "frames", "none")
 EXPORTS = ("disparity", "confidence", "depth")
+TEMPORAL_MODES = ("auto", "on", "off")
+#: Video outputs are written in segments of this many frames (joined at the end; see --resume).
+DEFAULT_SEGMENT_FRAMES = 240
 
 #: Fallback of the automatic range (no ``--range``, or ``--range auto``) when an input gives too
 #: few feature matches (a 3D movie's signed range).
@@ -210,6 +215,58 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class TemporalConfig:
+    """Temporal filter of the disparities (see :mod:`stereo2view.temporal`).
+
+    ``mode``: ``on``, ``off`` or ``auto`` (on for videos and frame folders, off for one pair).
+    ``memory``: cap of the accumulated history weight, in frames of confidence 1 (the steady-state
+    weight of a new, fully confident frame at a static pixel is ``1 / (1 + memory)``).
+    ``change``: intensity change (largest per RGB channel, ``[0, 1]`` units, after a
+    ``blur``-sigma Gaussian) at which a pixel counts as changed (its history weight falls as
+    ``exp(-(dI / change)^2 / 2)``).
+    ``jump``: disparity change (5x5 median), px, at which the history is also forgotten (0 = off:
+    on the generated benchmark it costs half the flicker reduction for no accuracy gain once the
+    change test is per colour channel).
+    ``cut``: mean intensity change above which the frame is a cut and the history is dropped.
+    ``flow``: motion-compensate the history with dense optical flow (for camera motion).
+    """
+
+    mode: str = "auto"
+    memory: float = 4.0
+    change: float = 0.03
+    jump: float = 0.0
+    cut: float = 0.12
+    blur: float = 1.0
+    flow: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mode not in TEMPORAL_MODES:
+            raise S2VError(f"unknown --temporal {self.mode!r}; choose one of: {', '.join(TEMPORAL_MODES)}")
+        if not (self.memory >= 0 and self.change > 0 and self.cut > 0 and self.blur >= 0 and self.jump >= 0):
+            raise S2VError("temporal filter: memory, jump, blur must be >= 0, change and cut > 0")
+
+    def active_for(self, source_kind: str) -> bool:
+        """Whether the filter runs for a source of this kind (``auto``: every multi-frame source)."""
+        if self.mode == "auto":
+            return source_kind in ("video", "two_videos", "frames")
+        return self.mode == "on"
+
+
+@dataclass(frozen=True)
+class ResumeConfig:
+    """Resumable runs: video outputs are written in ``segment_frames``-frame segments under
+    ``<output>.parts/`` and joined by stream copy at the end; ``resume`` continues an
+    interrupted run with the same settings (complete segments / frame files are kept)."""
+
+    resume: bool = False
+    segment_frames: int = DEFAULT_SEGMENT_FRAMES
+
+    def __post_init__(self) -> None:
+        if self.segment_frames < 1:
+            raise S2VError(f"--segment-frames must be >= 1, got {self.segment_frames}")
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Everything :func:`stereo2view.pipeline.run` needs; nothing else is read."""
 
@@ -219,6 +276,8 @@ class PipelineConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    temporal: TemporalConfig = field(default_factory=TemporalConfig)
+    resume: ResumeConfig = field(default_factory=ResumeConfig)
 
     def __post_init__(self) -> None:
         out, n = self.output, len(self.views.positions)
@@ -316,6 +375,7 @@ SETTINGS: dict[str, Setting] = {
     "frames": Setting("input", _int, "--frames"),
     "step": Setting("input", _int, "--step"),
     "model": Setting("disparity", _str, "--model"),
+    "temporal": Setting("disparity", _str, "--temporal"),
     "range": Setting("disparity", _range, "--range"),
     "views": Setting("views", _int, "--views"),
     "positions": Setting("views", _floats, "--positions"),
@@ -324,6 +384,7 @@ SETTINGS: dict[str, Setting] = {
     "quilt_grid": Setting("output", _grid, "--quilt-grid"),
     "preview": Setting("output", _bool, "--preview"),
     "preview_every": Setting("output", _int, "--preview-every"),
+    "segment_frames": Setting("output", _int, "--segment-frames"),
     "focal_px": Setting("camera", _opt_float, "--focal-px"),
     "baseline": Setting("camera", _opt_float, "--baseline"),
     "disparity_at_infinity": Setting("camera", _opt_float, "--disparity-at-infinity"),
@@ -458,6 +519,7 @@ def build_config(
     preset: str | Path | Preset | None = None,
     output: str | Path | None = None,
     synthesis: Mapping[str, Any] | None = None,
+    resume: bool = False,
 ) -> PipelineConfig:
     """Build a :class:`PipelineConfig` from ``explicit`` settings layered over a ``preset``.
 
@@ -478,6 +540,7 @@ def build_config(
         output=output,
         synthesis=synth,
         views_implied="views" in settings or "positions" in settings or "pack" in settings,
+        resume=resume,
     )
 
 
@@ -487,6 +550,7 @@ def config_from_settings(
     output: str | Path | None = None,
     synthesis: Mapping[str, Any] | None = None,
     views_implied: bool = True,
+    resume: bool = False,
 ) -> PipelineConfig:
     """Turn merged, parsed settings into the stage configs (defaults for missing keys).
 
@@ -543,6 +607,8 @@ def config_from_settings(
         camera=cam,
         output=out,
         synthesis=synthesis_config(synthesis or {}),
+        temporal=TemporalConfig(mode=s.get("temporal", "auto")),
+        resume=ResumeConfig(resume=resume, segment_frames=s.get("segment_frames", DEFAULT_SEGMENT_FRAMES)),
     )
 
 

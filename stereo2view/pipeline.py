@@ -42,6 +42,7 @@ from .io.source import SourceInfo, open_stereo_source
 from .io.video import VIDEO_EXTENSIONS, VideoWriter
 from .preview import frame_previews
 from .synthesis.views import synthesize_views
+from .temporal import TemporalFilter
 from .types import Disparity, DisparityRange, StereoPair, View
 
 log = logging.getLogger(__name__)
@@ -421,6 +422,7 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
             drange = estimate_input_range(ic, info, fallback=drange).range
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
         positions = cfg.views.positions if plan.streams else ()
+        tfilter = TemporalFilter(cfg.temporal) if cfg.temporal.active_for(info.kind) else None
         total = info.frame_count
         log.info(
             "%s: %s, %dx%d per eye%s, %s frame(s); range %s, model %s; %d view(s) at %s; pack %s",
@@ -436,6 +438,7 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
             " ".join(f"{p:g}" for p in positions) or "-",
             plan.pack,
         )
+        log.info("temporal filter %s", "on" if tfilter is not None else "off")
         for s in plan.streams:
             log.info("output %s -> %s", s.label, s.path)
         if plan.exr_dir is not None:
@@ -472,6 +475,8 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
                 if pair is None:
                     break
                 disp = backend.estimate(pair, drange)
+                if tfilter is not None:
+                    disp = tfilter(pair, disp)
                 t2 = time.perf_counter()
                 seconds["disparity"] += t2 - t1
                 views = synthesize_views(pair, disp, positions, cfg.synthesis) if positions else []

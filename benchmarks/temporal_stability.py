@@ -1,0 +1,146 @@
+"""Temporal stability of the disparity (and the middle view) before/after the temporal filter.
+
+Two clips: the generated moving-layers sequence with exact signed GT
+(:func:`stereo2view.evaluation.temporal.moving_layers_sequence`, static camera, sensor noise) and
+the first frames of a real SBS clip (default ../shared/data/dev/sbs3d/MaryOculus.mp4, downscaled).
+For each backend and filter setting it prints flicker (mean |d_t - d_{t-1}| px at static pixels,
+see :mod:`stereo2view.evaluation.temporal`), EPE / bad-2 against GT (generated clip), and the
+flicker of the synthesized middle view (grey levels in [0, 1] x 255) at the same pixels.
+
+    python benchmarks/temporal_stability.py [--video PATH] [--frames 24] [--scale 0.25] > out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from stereo2view.config import TemporalConfig
+from stereo2view.disparity.base import create_backend
+from stereo2view.evaluation.temporal import (
+    accuracy,
+    flicker,
+    moving_layers_sequence,
+    static_mask_from_gt,
+    static_mask_from_images,
+)
+from stereo2view.io.source import open_stereo_source
+from stereo2view.synthesis.views import synthesize_views
+from stereo2view.temporal import TemporalFilter
+from stereo2view.types import DisparityRange, StereoPair
+
+DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared/data/dev/sbs3d/MaryOculus.mp4"
+SETTINGS = {
+    "off": None,
+    "on": TemporalConfig(mode="on"),
+    "on+flow": TemporalConfig(mode="on", flow=True),
+}
+
+
+def real_pairs(path: Path, frames: int, scale: float) -> list[StereoPair]:
+    out = []
+    with open_stereo_source([str(path)], layout="sbs", frames=frames) as src:
+        for p in src:
+            if scale != 1:
+                size = (round(p.width * scale) // 2 * 2, round(p.height * scale) // 2 * 2)
+                l, r = (cv2.resize(x, size, interpolation=cv2.INTER_AREA) for x in (p.left, p.right))
+                p = StereoPair(l, r, index=p.index)
+            out.append(p)
+    return out
+
+
+def run_clip(pairs, drange, backends, gts=None, static=None) -> dict:
+    res = {}
+    for name in backends:
+        backend = create_backend(name)
+        raw = []
+        t0 = time.perf_counter()
+        for p in pairs:
+            raw.append(backend.estimate(p, drange))
+        est_s = (time.perf_counter() - t0) / len(pairs)
+        for label, cfg in SETTINGS.items():
+            filt = TemporalFilter(cfg) if cfg is not None else None
+            t0 = time.perf_counter()
+            disps = [filt(p, d) if filt else d for p, d in zip(pairs, raw, strict=True)]
+            filt_ms = 1000 * (time.perf_counter() - t0) / len(pairs)
+            lefts = [d.left for d in disps]
+            views = [synthesize_views(p, d, [0.5])[0].image * 255 for p, d in zip(pairs, disps, strict=True)]
+            row = {
+                **flicker(lefts, static),
+                "view_flicker": flicker(views, static)["flicker"],
+                "filter_ms": round(filt_ms, 2),
+                "estimate_ms": round(1000 * est_s, 1),
+            }
+            if gts is not None:
+                row.update(accuracy(lefts, gts))
+            res[f"{name}/{label}"] = {k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--video", type=Path, default=DEFAULT_VIDEO)
+    ap.add_argument("--frames", type=int, default=24)
+    ap.add_argument("--scale", type=float, default=0.25, help="downscale of the real clip's eyes")
+    ap.add_argument(
+        "--range", nargs=2, type=float, default=(-24, 24), help="search range of the real clip (scaled px)"
+    )
+    ap.add_argument("--backends", default="sgbm,semidense")
+    args = ap.parse_args(argv)
+    backends = args.backends.split(",")
+    report: dict = {}
+
+    seq = moving_layers_sequence(frames=args.frames)
+    pairs = [StereoPair(l, r, index=i) for i, (l, r) in enumerate(zip(seq.left, seq.right, strict=True))]
+    static = [np.zeros_like(seq.gt[0], bool)] + [
+        static_mask_from_gt(seq.gt[t - 1], seq.gt[t]) for t in range(1, len(seq.gt))
+    ]
+    lo, hi = seq.range
+    gt_views = [
+        synthesize_views(p, _gt_disp(g, p), [0.5])[0].image * 255 for p, g in zip(pairs, seq.gt, strict=True)
+    ]
+    report["generated"] = {
+        "clip": f"moving layers {pairs[0].width}x{pairs[0].height}, {len(pairs)} frames, noise 0.015, "
+        f"GT {lo:g}..{hi:g} px",
+        "gt_view_flicker": round(flicker(gt_views, static)["flicker"], 4),
+        **run_clip(pairs, DisparityRange(np.floor(lo) - 4, np.ceil(hi) + 4), backends, seq.gt, static),
+    }
+
+    if args.video.is_file():
+        pairs = real_pairs(args.video, args.frames, args.scale)
+        static = [np.zeros(pairs[0].left.shape[:2], bool)] + [
+            static_mask_from_images(pairs[t - 1].left, pairs[t].left) for t in range(1, len(pairs))
+        ]
+        report["real"] = {
+            "clip": f"{args.video.name} first {len(pairs)} frames, eyes {pairs[0].width}x{pairs[0].height}",
+            **run_clip(pairs, DisparityRange(*args.range), backends, None, static),
+        }
+    json.dump(report, sys.stdout, indent=1)
+    print()
+    return 0
+
+
+def _gt_disp(gt: np.ndarray, pair: StereoPair):
+    """A Disparity from the left GT (the right map forward-warped, holes from the left map)."""
+    from stereo2view.types import Disparity
+
+    h, w = gt.shape
+    right = np.full((h, w), -np.inf, np.float32)
+    xs = np.arange(w)
+    for y in range(h):
+        xr = np.round(xs - gt[y]).astype(int)
+        ok = (xr >= 0) & (xr < w)
+        np.maximum.at(right[y], xr[ok], gt[y][ok])
+    right = np.where(np.isfinite(right), right, gt).astype(np.float32)
+    one = np.ones((h, w), np.float32)
+    return Disparity(gt, right, one, one > 0, one, one > 0, DisparityRange(-32, 32), "gt")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""Temporal filtering of per-frame disparities: static content stops flickering.
+
+:class:`TemporalFilter` keeps, for the left and the right map, a filtered disparity ``D`` and an
+accumulated history weight ``Hw`` per pixel. For each new estimate ``d`` with confidence ``c``::
+
+    s     = exp(-(dI / change)^2 / 2)         # dI: blurred colour change since the last frame
+                                              # (max over RGB), dilated 5x5 so moving edges are
+                                              # not smoothed (optionally also a disparity jump)
+    H     = s * Hw_prev                       # history forgotten where the image changed
+    D     = (H * D_prev + c' * d) / (H + c')  # c' = max(c, 0.05): both frames' confidence count
+    Hw    = min(H + c', memory)
+
+so a static, confidently estimated pixel is an exponential moving average with new-frame weight
+``1 / (1 + memory)``, while pixels whose image changed take the new estimate at once. A frame
+whose mean change exceeds ``cut`` (a shot cut, a flash) drops the whole history. With ``flow`` the
+history is first warped by dense optical flow (DIS) from the new frame to the previous one, so a
+camera pan is filtered too.
+
+Convention: ``d = x_L - x_R`` px (both maps, see :class:`stereo2view.types.Disparity`); the
+confidence and valid masks are passed through unchanged (they describe the new frame's estimate).
+The filter is causal and restarts cleanly with :meth:`TemporalFilter.reset` (the pipeline resets
+it at shot cuts and at every output segment boundary, so resumed runs are bit-identical).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+
+import cv2
+import numpy as np
+
+from .config import TemporalConfig
+from .types import Disparity, StereoPair
+
+log = logging.getLogger(__name__)
+
+__all__ = ["TemporalFilter", "intensity_change"]
+
+_CONF_FLOOR = np.float32(0.05)
+_DILATE = np.ones((5, 5), np.uint8)
+
+
+def _grey(img: np.ndarray, blur: float) -> np.ndarray:
+    """``(H, W, 3)`` float32 RGB Gaussian-blurred with sigma ``blur`` px (colour is kept: a grey
+    difference misses colour edges of equal brightness)."""
+    return cv2.GaussianBlur(img, (0, 0), blur) if blur > 0 else img
+
+
+def _change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(H, W)`` max over channels of |a - b|, dilated 5x5."""
+    return cv2.dilate(np.abs(a - b).max(axis=2), _DILATE)
+
+
+def intensity_change(prev: np.ndarray, cur: np.ndarray, blur: float = 1.0) -> np.ndarray:
+    """``(H, W)`` largest per-channel change of two blurred ``(H, W, 3)`` images, dilated 5x5."""
+    return _change(_grey(cur, blur), _grey(prev, blur))
+
+
+class _Side:
+    """State of one map (left or right): blurred grey image, filtered disparity, history weight."""
+
+    def __init__(self) -> None:
+        self.grey: np.ndarray | None = None
+        self.d: np.ndarray | None = None
+        self.w: np.ndarray | None = None
+
+    def step(
+        self,
+        grey: np.ndarray,
+        d: np.ndarray,
+        conf: np.ndarray,
+        cfg: TemporalConfig,
+        cut: bool,
+        flow: np.ndarray | None,
+    ) -> np.ndarray:
+        c = np.maximum(conf, _CONF_FLOOR)
+        if cut or self.grey is None or self.grey.shape != grey.shape:
+            self.grey, self.d, self.w = grey, d.copy(), np.minimum(c, cfg.memory)
+            return d
+        g_prev, d_prev, w_prev = self.grey, self.d, self.w
+        if flow is not None:  # history warped onto the new frame's pixels
+            g_prev = cv2.remap(g_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            d_prev = cv2.remap(d_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            w_prev = cv2.remap(
+                w_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+            )
+        change = _change(grey, g_prev)
+        z = np.square(change * np.float32(1.0 / cfg.change))
+        if cfg.jump > 0:  # a disparity step the image did not show (low contrast edge): trust it
+            jump = cv2.medianBlur(np.ascontiguousarray(d - d_prev, np.float32), 5)  # isolated outliers pass
+            z += np.square(jump * np.float32(1.0 / cfg.jump))
+        s = np.exp(np.float32(-0.5) * z)
+        h = s * w_prev
+        out = ((h * d_prev + c * d) / (h + c)).astype(np.float32)
+        self.grey, self.d, self.w = grey, out, np.minimum(h + c, np.float32(cfg.memory))
+        return out
+
+
+class TemporalFilter:
+    """Causal, confidence-weighted temporal filter of :class:`Disparity` values (module docstring).
+
+    Call it once per frame in order: ``disp = filt(pair, disp)``. :meth:`reset` starts afresh.
+    ``cuts``: how many frames were detected as cuts (history dropped).
+    """
+
+    def __init__(self, cfg: TemporalConfig | None = None) -> None:
+        self.cfg = cfg or TemporalConfig(mode="on")
+        self._left, self._right = _Side(), _Side()
+        self._prev_left: np.ndarray | None = None
+        self._dis = None
+        self.cuts = 0
+
+    def reset(self) -> None:
+        """Forget the history (the next frame is passed through unchanged)."""
+        self._left, self._right = _Side(), _Side()
+        self._prev_left = None
+
+    def _flow(self, cur: np.ndarray) -> np.ndarray | None:
+        """``(H, W, 2)`` float32 map: new-frame pixel -> its position in the previous frame."""
+        if not self.cfg.flow or self._prev_left is None or self._prev_left.shape != cur.shape:
+            return None
+        if self._dis is None:
+            self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        a = np.clip(cur * 255, 0, 255).astype(np.uint8)
+        b = np.clip(self._prev_left * 255, 0, 255).astype(np.uint8)
+        f = self._dis.calc(a, b, None)  # (H, W, 2): cur(x) ~ prev(x + f)
+        h, w = cur.shape
+        xx, yy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        return np.dstack([xx + f[..., 0], yy + f[..., 1]])
+
+    def __call__(self, pair: StereoPair, disp: Disparity) -> Disparity:
+        if disp.shape != (pair.height, pair.width):
+            raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
+        cfg = self.cfg
+        gl, gr = _grey(pair.left, cfg.blur), _grey(pair.right, cfg.blur)
+        flow = self._flow(pair.left.mean(axis=2))
+        cut = False
+        if self._left.grey is not None and self._left.grey.shape == gl.shape:
+            prev = self._left.grey
+            if flow is not None:
+                prev = cv2.remap(prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            mean_change = float(np.mean(np.abs(gl - prev)))
+            cut = mean_change > cfg.cut
+            if cut:
+                self.cuts += 1
+                log.debug(
+                    "frame %d: cut (mean change %.3f), temporal history dropped", pair.index, mean_change
+                )
+        left = self._left.step(gl, disp.left, disp.confidence, cfg, cut, flow)
+        # The right map's flow is taken as the left one's (same motion, shifted by the disparity).
+        right = self._right.step(gr, disp.right, disp.confidence_right, cfg, cut, flow)
+        self._prev_left = pair.left.mean(axis=2)
+        return replace(disp, left=left, right=right)

@@ -1,0 +1,84 @@
+"""Temporal filter and flicker metric: hand-made cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereo2view.config import TemporalConfig, build_config
+from stereo2view.errors import S2VError
+from stereo2view.evaluation.temporal import flicker, moving_layers_sequence, static_mask_from_gt
+from stereo2view.temporal import TemporalFilter
+from stereo2view.types import Disparity, DisparityRange, StereoPair
+
+H, W = 24, 32
+
+
+def disp(d: np.ndarray, conf: float = 1.0) -> Disparity:
+    c = np.full((H, W), conf, np.float32)
+    return Disparity(d, d.copy(), c, c > 0, c, c > 0, DisparityRange(-8, 8), "test")
+
+
+def pair(img: np.ndarray, i: int = 0) -> StereoPair:
+    return StereoPair(img, img.copy(), index=i)
+
+
+def test_static_noise_is_averaged_and_shapes_kept():
+    rng = np.random.default_rng(0)
+    img = rng.random((H, W, 3), dtype=np.float32)
+    f = TemporalFilter(TemporalConfig(mode="on", memory=4))
+    outs = [
+        f(pair(img, i), disp(np.float32(3) + rng.standard_normal((H, W), np.float32))).left for i in range(40)
+    ]
+    raw_std, filt_std = 1.0, np.std(np.stack(outs[20:]), axis=0).mean()
+    assert outs[0].dtype == np.float32 and outs[0].shape == (H, W)
+    assert filt_std < 0.45 * raw_std  # EMA with weight 1/5: std ~ 1/3
+    assert abs(np.mean(outs[20:]) - 3) < 0.1
+
+
+def test_changed_pixels_take_the_new_estimate_at_once():
+    img = np.full((H, W, 3), 0.5, np.float32)
+    f = TemporalFilter(TemporalConfig(mode="on"))
+    for i in range(5):
+        f(pair(img, i), disp(np.zeros((H, W), np.float32)))
+    moved = img.copy()
+    moved[:, :8] = 0.9  # an object entered on the left (mean change below the cut threshold)
+    out = f(pair(moved, 5), disp(np.where(np.arange(W) < 8, 6.0, 0.0).astype(np.float32)[None].repeat(H, 0)))
+    assert np.allclose(out.left[:, :8], 6.0, atol=1e-3)
+    assert np.allclose(out.left[:, 16:], 0.0)
+
+
+def test_cut_and_reset_drop_the_history():
+    a, b = np.zeros((H, W, 3), np.float32), np.ones((H, W, 3), np.float32)
+    f = TemporalFilter(TemporalConfig(mode="on"))
+    f(pair(a), disp(np.zeros((H, W), np.float32)))
+    assert np.allclose(f(pair(b, 1), disp(np.full((H, W), 5, np.float32))).left, 5) and f.cuts == 1
+    f.reset()
+    assert np.allclose(f(pair(b, 2), disp(np.full((H, W), 2, np.float32))).left, 2)
+
+
+def test_zero_confidence_estimate_barely_moves_the_history():
+    img = np.full((H, W, 3), 0.5, np.float32)
+    f = TemporalFilter(TemporalConfig(mode="on"))
+    for i in range(6):
+        f(pair(img, i), disp(np.zeros((H, W), np.float32)))
+    out = f(pair(img, 6), disp(np.full((H, W), 4, np.float32), conf=0.0))
+    assert np.all(out.left < 0.1)
+
+
+def test_flicker_metric_and_gt_static_mask():
+    seq = moving_layers_sequence(frames=3, width=96, height=64, noise=0.0)
+    static = [None] + [static_mask_from_gt(seq.gt[t - 1], seq.gt[t]) for t in (1, 2)]
+    assert 0.5 < static[1].mean() < 1.0  # moving layers and their margins are left out
+    assert flicker(seq.gt, static)["flicker"] == 0.0
+    jitter = [g + (t % 2) * 0.5 for t, g in enumerate(seq.gt)]
+    assert flicker(jitter, static)["flicker"] == pytest.approx(0.5)
+
+
+def test_temporal_setting_and_auto_mode(tmp_path):
+    cfg = build_config([tmp_path / "a.mp4"], {"temporal": "off"})
+    assert cfg.temporal.mode == "off" and not cfg.temporal.active_for("video")
+    auto = TemporalConfig()
+    assert auto.active_for("video") and auto.active_for("frames") and not auto.active_for("pair")
+    with pytest.raises(S2VError, match="--temporal"):
+        TemporalConfig(mode="maybe")
