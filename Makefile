@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.stereo2view-installed
 DEMO   ?= demo_out
 
-.PHONY: venv demo test lint clean
+.PHONY: venv demo test lint docs clean
 
 venv: $(STAMP)
 
@@ -36,6 +36,11 @@ test: venv
 
 lint: venv
 	$(BIN)/ruff check .
+
+# docs/images/*.png and docs/gallery.md, regenerated from the embedded sample and ../shared dev data
+# (skipped when absent); rerun after the backends or their weights change.
+docs: venv
+	nice -n 10 $(BIN)/python scripts/make_docs_pictures.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache .ruff_cache

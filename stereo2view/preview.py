@@ -215,8 +215,11 @@ def _font(width: int) -> tuple[float, int, int]:
 
 def _text(canvas: np.ndarray, s: str, x: int, y: int, scale: float, thick: int, color=_FG, anchor="left"):
     """Draw ``s`` with its baseline at ``y``; ``anchor``: ``left``, ``center`` or ``right`` of ``x``;
-    kept inside the canvas."""
+    kept inside the canvas (shrunk when wider than it)."""
     (tw, _), _ = cv2.getTextSize(s, _FONT, scale, thick)
+    while tw > canvas.shape[1] - 2 and scale > 0.25:  # too long for the canvas: smaller type
+        scale *= 0.9
+        (tw, _), _ = cv2.getTextSize(s, _FONT, scale, thick)
     if anchor == "center":
         x -= tw // 2
     elif anchor == "right":
@@ -351,7 +354,9 @@ def disparity_preview(
     how = {"range": "range", "percentile": "p1-p99"}.get(limits, "scale") if isinstance(limits, str) else ""
     head = title or f"disparity{f' ({src})' if src else ''}"
     text = f"{head} [px], {how} {_fmt(lo)}..{_fmt(hi)}".replace(",  ", ", ")
-    note = ("0 = screen" if lo <= 0 <= hi else "") + ("  grey = unknown" if not np.isfinite(d).all() else "")
+    note = "0 = zero parallax" if lo <= 0 <= hi else ""
+    if not np.isfinite(d).all():
+        note += "  grey = unknown"
     ends = ("far", "near")
     return _with_legend(
         img, lambda w: _colorbar(w, lo, hi, name, text, ends=ends, mark_zero=True, note=note.strip())
