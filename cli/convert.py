@@ -222,6 +222,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help="preset name (see 'stereo2view presets') or a .toml file; flags given override it",
     )
+    g.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run with the same settings: complete video segments "
+        "(<output>.parts/) and frame/EXR files are kept, the rest is written (a run with other "
+        "settings is refused)",
+    )
+    g.add_argument(
+        "--segment-frames",
+        type=_pos_int,
+        metavar="N",
+        help="video outputs are written in segments of N frames, joined by stream copy at the end "
+        "(default 240; the temporal filter restarts at each segment)",
+    )
 
     g = p.add_argument_group("camera (for --export depth)")
     g.add_argument("--focal-px", type=_pos_float, metavar="F", help="focal length in px at input resolution")
@@ -254,6 +268,7 @@ _SETTING_KEYS = (
     "export",
     "preview",
     "preview_every",
+    "segment_frames",
     "focal_px",
     "baseline",
     "disparity_at_infinity",
@@ -340,6 +355,7 @@ def main(argv: Sequence[str]) -> int:
         explicit_settings(args),
         preset=getattr(args, "preset", None),
         output=getattr(args, "output", None),
+        resume=getattr(args, "resume", False),
     )
     log.debug("config: %s", cfg)
 
@@ -355,7 +371,8 @@ def main(argv: Sequence[str]) -> int:
     if not args.quiet:
         secs = sum(result.seconds.values())
         print(
-            f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})",
+            f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})"
+            + (f"; {result.kept} kept from the interrupted run" if result.kept else ""),
             file=sys.stderr,
         )
     for path in result.outputs:  # stdout carries only the output paths, -q or not

@@ -22,7 +22,6 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from functools import partial
 from pathlib import Path
 from threading import Event
@@ -34,13 +33,14 @@ import numpy as np
 from .config import STEREO_PACKS, PipelineConfig
 from .disparity.autorange import estimate_input_range
 from .disparity.base import create_backend
-from .errors import Cancelled, OutputError, S2VError
+from .errors import Cancelled, InputError, OutputError, S2VError
 from .io.exr import depth_from_disparity, write_disparity_exr
 from .io.frames import find_frames, image_extensions, write_image
 from .io.layouts import Layout, default_quilt_grid, pack_pair, quilt
 from .io.source import SourceInfo, open_stereo_source
-from .io.video import VIDEO_EXTENSIONS, VideoWriter
+from .io.video import VIDEO_EXTENSIONS
 from .preview import frame_previews
+from .resume import FrameFolderState, SegmentedVideo, settings_hash
 from .synthesis.views import synthesize_views
 from .temporal import TemporalFilter
 from .types import Disparity, DisparityRange, StereoPair, View
@@ -66,6 +66,7 @@ class RunResult:
     range: DisparityRange
     backend: str
     positions: tuple[float, ...]
+    kept: int = 0  # frames of an interrupted run kept by --resume (not written again)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -270,65 +271,110 @@ def _video_ext(path: Path) -> str:
 
 class _VideoSink:
     """A video at the selection's frame rate (``fps / step``, so the duration and the copied audio
-    stay in sync); the audio starts at ``--start`` and is cut at the video's end."""
+    stay in sync), written in segments under ``<path>.parts/`` and joined with the audio (from
+    ``--start``, cut at the video's end) when the run succeeds (:mod:`stereo2view.resume`).
+    A failed or stopped run keeps the complete segments for ``--resume``."""
 
-    def __init__(self, stream: Stream, info: SourceInfo, frame_size: tuple[int, int]):
+    def __init__(
+        self,
+        stream: Stream,
+        info: SourceInfo,
+        frame_size: tuple[int, int],
+        cfg: PipelineConfig,
+        fingerprint: str,
+    ):
         self.stream = stream
-        fps = info.output_fps or Fraction(24)
-        self.writer = VideoWriter(
-            stream.path, fps, *frame_size, audio_source=info.audio_source, audio_start=info.audio_start
+        self.video = SegmentedVideo(
+            stream.path, info, frame_size, cfg.resume.segment_frames, fingerprint, cfg.resume.resume
         )
 
     def __enter__(self):
-        self.writer.__enter__()
         return self
 
-    def __exit__(self, *exc):
-        return self.writer.__exit__(*exc)
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None:
+            self.video.finish()
+        else:
+            self.video.abort()
+        return False
 
-    def write(self, pair: StereoPair, views: Sequence[View]) -> None:
-        self.writer.write(self.stream.compose(views))
+    def done(self, p: int) -> bool:
+        return self.video.done(p)
+
+    def write(self, p: int, pair: StereoPair, views: Sequence[View]) -> None:
+        if not self.video.done(p):
+            self.video.write(p, self.stream.compose(views))
 
 
 class _ImageSink:
-    """One image file (single-frame sources) or an image sequence folder (each file atomic)."""
+    """One image file (single-frame sources) or an image sequence folder (each file atomic;
+    with ``--resume`` the complete ones are kept)."""
 
-    def __init__(self, stream: Stream, plan: OutputPlan):
-        self.stream, self.plan, self.count = stream, plan, 0
+    def __init__(
+        self,
+        stream: Stream,
+        plan: OutputPlan,
+        info: SourceInfo,
+        size: tuple[int, int],
+        cfg: PipelineConfig,
+        fingerprint: str,
+    ):
+        self.stream, self.plan, self.info, self.size = stream, plan, info, size
+        self.state = None
+        if stream.kind == "sequence":
+            _mkdir(stream.path)
+            self.state = FrameFolderState(stream.path, fingerprint, cfg.resume.resume)
 
     def __enter__(self):
-        if self.stream.kind == "sequence":
-            _mkdir(self.stream.path)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None and self.state is not None:
+            self.state.finish()
         return False
 
-    def write(self, pair: StereoPair, views: Sequence[View]) -> None:
-        img = self.stream.compose(views)
+    def _path(self, p: int) -> Path:
         path = self.stream.path
         if self.stream.kind == "sequence":
             names = self.plan.frame_names
-            name = names[self.count] if names else f"{self.plan.exr_name}.{pair.index:06d}"
+            name = names[p] if names else f"{self.plan.exr_name}.{self.info.start + p * self.info.step:06d}"
             path = path / f"{name}{self.plan.image_ext}"
-        write_image(path, img, self.plan.image_dtype)
-        self.count += 1
+        return path
+
+    def done(self, p: int) -> bool:
+        return self.state is not None and self.state.complete(self._path(p), *self.size)
+
+    def write(self, p: int, pair: StereoPair, views: Sequence[View]) -> None:
+        if not self.done(p):
+            write_image(self._path(p), self.stream.compose(views), self.plan.image_dtype)
 
 
 class _ExrSink:
-    """``<name>.<frame:06d>.exr`` per frame with the requested channel sets."""
+    """``<name>.<frame:06d>.exr`` per frame with the requested channel sets (complete ones kept
+    with ``--resume``)."""
 
-    def __init__(self, plan: OutputPlan, cfg: PipelineConfig):
-        self.plan, self.cfg = plan, cfg
+    def __init__(self, plan: OutputPlan, cfg: PipelineConfig, info: SourceInfo, fingerprint: str):
+        self.plan, self.cfg, self.info = plan, cfg, info
+        _mkdir(plan.exr_dir)
+        self.state = FrameFolderState(plan.exr_dir, fingerprint, cfg.resume.resume)
 
     def __enter__(self):
-        _mkdir(self.plan.exr_dir)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None:
+            self.state.finish()
         return False
 
-    def write(self, pair: StereoPair, disp: Disparity) -> None:
+    def _path(self, p: int) -> Path:
+        return self.plan.exr_dir / f"{self.plan.exr_name}.{self.info.start + p * self.info.step:06d}.exr"
+
+    def done(self, p: int) -> bool:
+        return self.state.complete(self._path(p), self.info.eye_width, self.info.eye_height)
+
+    def write(self, p: int, pair: StereoPair, disp: Disparity) -> None:
+        if self.done(p):
+            return
         cam, channels = self.cfg.camera, self.cfg.output.export
         meta = {"stereo2view/frame": str(pair.index)}
         depth = None
@@ -341,8 +387,7 @@ class _ExrSink:
                     "stereo2view/disparity_at_infinity": f"{cam.disparity_at_infinity:g}",
                 }
             )
-        path = self.plan.exr_dir / f"{self.plan.exr_name}.{pair.index:06d}.exr"
-        write_disparity_exr(path, disp, channels, depth=depth, metadata=meta)
+        write_disparity_exr(self._path(p), disp, channels, depth=depth, metadata=meta)
 
 
 class _PreviewSink:
@@ -369,6 +414,35 @@ class _PreviewSink:
         for kind, img in frame_previews(pair, disp, views).items():
             path = self.dir / f"{self.name}.{pair.index:06d}.{kind}.png"
             write_image(path, img.astype(np.float32) / 255.0, np.uint8)
+
+
+def _first_missing(writers: Sequence[Any], total: int | None) -> int:
+    """First selection position some output still lacks (all complete: ``total``)."""
+    p = 0
+    while (total is None or p < total) and writers and all(w.done(p) for w in writers):
+        p += 1
+    return p
+
+
+def _frames_from(source, ic, start: int, total: int | None):
+    """The source's pairs from selection position ``start`` on (a fresh source past the skipped
+    frames: they are decoded but not converted)."""
+    if start == 0:
+        return iter(source)
+    if total is not None and start >= total:
+        return iter(())
+    try:
+        src = open_stereo_source(
+            [str(p) for p in ic.paths],
+            layout=ic.layout,
+            swap_eyes=ic.swap_eyes,
+            start=ic.start + start * ic.step,
+            frames=None if ic.frames is None else ic.frames - start,
+            step=ic.step,
+        )
+    except InputError:  # nothing left after the complete part
+        return iter(())
+    return iter(src)
 
 
 def _mkdir(path: Path) -> None:
@@ -448,46 +522,73 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
         if plan.preview_dir is not None:
             log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.exr_name}.NNNNNN.<kind>.png")
 
-        done = 0
+        fingerprint = settings_hash(cfg, info, extra=str(drange))
+        seg = cfg.resume.segment_frames
+        done = kept = 0
         with contextlib.ExitStack() as stack:
             sinks: list[Any] = []
             for s in plan.streams:
+                size = _frame_size(s, info, len(positions))
                 if s.kind == "video":
-                    sinks.append(
-                        stack.enter_context(_VideoSink(s, info, _frame_size(s, info, len(positions))))
-                    )
+                    sinks.append(stack.enter_context(_VideoSink(s, info, size, cfg, fingerprint)))
                 else:
-                    sinks.append(stack.enter_context(_ImageSink(s, plan)))
-            exr = stack.enter_context(_ExrSink(plan, cfg)) if plan.exr_dir is not None else None
+                    sinks.append(stack.enter_context(_ImageSink(s, plan, info, size, cfg, fingerprint)))
+            exr = (
+                stack.enter_context(_ExrSink(plan, cfg, info, fingerprint))
+                if plan.exr_dir is not None
+                else None
+            )
             preview = (
                 stack.enter_context(_PreviewSink(plan, cfg, total)) if plan.preview_dir is not None else None
             )
-            frames = iter(source)
+            writers = [*sinks, *([exr] if exr is not None else [])]
+            first = _first_missing(writers, total) if cfg.resume.resume else 0
+            # Work restarts at a segment boundary, where the temporal filter restarts anyway, so
+            # a resumed run writes exactly what an uninterrupted one would.
+            start = (first // seg) * seg
+            if start:
+                log.info("resuming at frame %d of the selection (%d complete before it)", start, first)
+            frames = _frames_from(source, ic, start, total)
+            done = start
+            kept = first
             if progress is not None:
-                progress(0, total)
+                progress(done, total)
             while True:
                 if stop is not None and stop.is_set():
-                    raise Cancelled(f"interrupted after {done} frame(s); unfinished outputs removed")
+                    raise Cancelled(
+                        f"interrupted after {done} frame(s); complete segments/frames kept "
+                        "(rerun with --resume to continue)"
+                    )
                 t0 = time.perf_counter()
                 pair = next(frames, None)
                 t1 = time.perf_counter()
                 seconds["decode"] += t1 - t0
                 if pair is None:
                     break
+                p = done
+                if tfilter is not None and p % seg == 0:
+                    tfilter.reset()
+                skip = bool(writers) and all(w.done(p) for w in writers)
+                if skip and tfilter is None:
+                    done += 1
+                    continue
                 disp = backend.estimate(pair, drange)
                 if tfilter is not None:
                     disp = tfilter(pair, disp)
                 t2 = time.perf_counter()
                 seconds["disparity"] += t2 - t1
+                if skip:  # estimated only to warm the temporal filter up
+                    done += 1
+                    continue
                 views = synthesize_views(pair, disp, positions, cfg.synthesis) if positions else []
                 t3 = time.perf_counter()
                 seconds["synthesis"] += t3 - t2
                 for sink in sinks:
-                    sink.write(pair, views)
+                    sink.write(p, pair, views)
                 t4 = time.perf_counter()
                 seconds["encode"] += t4 - t3
                 if exr is not None:
-                    exr.write(pair, disp)
+                    exr.write(p, pair, disp)
                 if preview is not None:
                     preview.write(pair, disp, views)
                 seconds["export"] += time.perf_counter() - t4
@@ -501,4 +602,4 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
     if total is not None and done != total:
         log.info("decoded %d frame(s); the container announced %d", done, total)
     log.info("done: %d frame(s); %s", done, ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
-    return RunResult(plan.paths, done, seconds, drange, cfg.disparity.model, tuple(positions))
+    return RunResult(plan.paths, done, seconds, drange, cfg.disparity.model, tuple(positions), kept)

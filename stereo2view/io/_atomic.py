@@ -39,7 +39,16 @@ def discard(tmp: Path) -> None:
 
 
 def commit(tmp: Path, final: Path) -> None:
-    """``os.replace`` ``tmp`` onto ``final`` (atomic on one file system); ``OutputError`` on failure."""
+    """``os.replace`` ``tmp`` onto ``final`` (atomic on one file system); ``OutputError`` on failure.
+
+    ``tmp``'s data is flushed to disk first, so after a power loss ``final`` is either the old file
+    or the complete new one (never a renamed, still empty file)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
     try:
         os.replace(tmp, final)
     except OSError as e:

@@ -72,7 +72,8 @@ def test_debug_shows_the_traceback(cli, media):
 
 
 def test_ctrl_c_stops_cleanly_with_130(media, tmp_path):
-    """SIGINT during a run: exit 130, one line, no output under its final name, no temp files."""
+    """SIGINT during a run: exit 130, one line, no output under its final name, no temp files
+    (complete segments are kept in ``<output>.parts/`` for ``--resume``)."""
     src = make_moving_video(tmp_path / "long_SBS.mp4", frames=400)
     out = tmp_path / "out"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -105,8 +106,11 @@ def test_ctrl_c_stops_cleanly_with_130(media, tmp_path):
     assert rc == 130, stderr
     assert "Traceback" not in stderr
     assert "stereo2view: error: interrupted" in stderr
-    leftovers = list(out.rglob("*")) if out.exists() else []
-    assert not [q for q in leftovers if q.is_file()], leftovers
+    assert "--resume" in stderr
+    # Only the complete segments and their manifest stay (for --resume): no output under its
+    # final name, no temporary files.
+    leftovers = [q for q in out.rglob("*") if q.is_file()] if out.exists() else []
+    assert all(q.parent.name.endswith(".parts") and not q.name.startswith(".") for q in leftovers), leftovers
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
