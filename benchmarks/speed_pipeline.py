@@ -1,0 +1,75 @@
+"""Seconds per 1080p frame through the whole pipeline, split by stage, and peak memory.
+
+    python benchmarks/speed_pipeline.py --frames 100 --model sgbm --preset comfort --range -100 100
+
+Makes (once, cached in --work) a 3840x1080 SBS H.264 clip with an AAC track from scikit-image's
+motorcycle pair (upscaled 3x, right view shifted so disparities are signed, panned), runs
+``stereo2view.pipeline.run`` on it and prints JSON: ``RunResult.seconds`` per stage and per
+frame, frames/s, peak RSS, and whether the output kept every frame and the audio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def make_clip(path: Path, n: int) -> Path:
+    from skimage import data
+
+    from stereo2view.samples import _shift_right, write_sbs_video
+
+    if path.exists():
+        return path
+    left, right, _ = data.stereo_motorcycle()
+    left = cv2.resize(left, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
+    right = _shift_right(cv2.resize(right, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC), 80)
+    x0 = np.linspace(80, left.shape[1] - 1920, n).astype(int)
+    y0 = (left.shape[0] - 1080) // 2
+    frames = (np.concatenate([left[y0 : y0 + 1080, x : x + 1920], right[y0 : y0 + 1080, x : x + 1920]], 1)
+              for x in x0)
+    write_sbs_video(path, frames, crf=18)
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--model", default="sgbm")
+    ap.add_argument("--preset", default="comfort")
+    ap.add_argument("--range", type=float, nargs=2, default=(-100, 100))
+    ap.add_argument("--work", type=Path, default=Path("/tmp/s2v_speed"))
+    a = ap.parse_args()
+
+    from stereo2view.config import build_config
+    from stereo2view.io.video import VideoReader
+    from stereo2view.pipeline import run
+
+    a.work.mkdir(parents=True, exist_ok=True)
+    clip = make_clip(a.work / f"m1080_{a.frames}_SBS.mp4", a.frames)
+    out = a.work / f"out_{a.model}"
+    cfg = build_config([clip], {"range": tuple(a.range), "model": a.model}, preset=a.preset, output=out)
+    t0 = time.perf_counter()
+    res = run(cfg)
+    wall = time.perf_counter() - t0
+    n = a.frames
+    video = next(p for p in res.outputs if p.suffix in {".mp4", ".mkv", ".mov"})
+    reader = VideoReader(video)
+    print(json.dumps({
+        "clip": str(clip), "frames": n, "model": a.model, "preset": a.preset, "range": list(a.range),
+        "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
+        "seconds_per_frame": {k: round(v / n, 3) for k, v in res.seconds.items()},
+        "wall_per_frame_s": round(wall / n, 3), "frames_per_s": round(n / wall, 3),
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "output": str(video), "output_frames": reader.frame_count, "output_has_audio": reader.has_audio,
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()
