@@ -72,11 +72,11 @@ def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale
     x = torch.arange(w, device=fl.device)
     cost_l = (_band_correlation(fl, fr, kmin, kmax) * scale).permute(0, 3, 1, 2)  # (B, D, h, w)
     col_r = x[None, :] - ks[:, None]  # (D, w): right column matched by left pixel x at k
-    cost_l = cost_l.masked_fill(~((col_r >= 0) & (col_r < vw))[None, :, None], float("-inf"))
+    cost_l.masked_fill_(~((col_r >= 0) & (col_r < vw))[None, :, None], float("-inf"))
     # Right reference: c_R(x, k) = <f_R(x), f_L(x + k)>, the band of (fr, fl) at -k, flipped.
     cost_r = (_band_correlation(fr, fl, -kmax, -kmin).flip(-1) * scale).permute(0, 3, 1, 2)
     col_l = x[None, :] + ks[:, None]  # (D, w): left column matched by right pixel x at k
-    cost_r = cost_r.masked_fill(~((col_l >= 0) & (col_l < vw))[None, :, None], float("-inf"))
+    cost_r.masked_fill_(~((col_l >= 0) & (col_l < vw))[None, :, None], float("-inf"))
     return cost_l, cost_r
 
 
@@ -91,20 +91,24 @@ class Regression:
 
 def regress(cost: torch.Tensor, kmin: int, keep_log_prob: bool = False) -> Regression:
     """Softmax, argmax and the 3-tap sub-pixel term over a ``(B, D, h, w)`` cost volume."""
-    none_valid = torch.isinf(cost).all(dim=1, keepdim=True)  # no candidate inside the image
-    cost = cost.masked_fill(none_valid, 0.0)
-    log_p = F.log_softmax(cost, dim=1)
-    p = log_p.exp()
-    idx = cost.argmax(dim=1, keepdim=True)  # (B, 1, h, w)
-    p_pad = F.pad(p, (0, 0, 0, 0, 1, 1))  # zero probability beyond the range ends
-    p_m = p_pad.gather(1, idx)
-    p_0 = p_pad.gather(1, idx + 1)
-    p_p = p_pad.gather(1, idx + 2)
+    n_cand = cost.shape[1]
+    best, idx = cost.max(dim=1, keepdim=True)  # (B, 1, h, w)
+    none_valid = torch.isinf(best)  # no candidate inside the image
+    if keep_log_prob:
+        log_p = F.log_softmax(cost.masked_fill(none_valid, 0.0), dim=1)
+        p = log_p.exp()
+    else:  # inference: one pass; columns without candidates give NaN, masked below
+        log_p = None
+        p = torch.softmax(cost, dim=1)
+    # Neighbours of the argmax; candidates beyond the range ends have zero probability.
+    p_0 = p.gather(1, idx)
+    p_m = p.gather(1, (idx - 1).clamp_min(0)) * (idx > 0)
+    p_p = p.gather(1, (idx + 1).clamp_max(n_cand - 1)) * (idx < n_cand - 1)
     s = p_m + p_0 + p_p
     offset = (p_p - p_m) / s.clamp_min(1e-8)
-    disp = (idx.to(p.dtype) + kmin + offset).squeeze(1)
-    r = s.masked_fill(none_valid, 0.0).squeeze(1)
-    return Regression(disp, r, log_p if keep_log_prob else None)
+    disp = torch.where(none_valid, 0.0, idx.to(p.dtype) + kmin + offset).squeeze(1)
+    r = torch.where(none_valid, 0.0, s).squeeze(1)
+    return Regression(disp, r, log_p)
 
 
 class SemiDenseNet(nn.Module):
@@ -156,8 +160,8 @@ class SemiDenseNet(nn.Module):
 
     def _extract_fused(self, img: torch.Tensor) -> torch.Tensor:
         x = ((img - self.mean) / self.std).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
-        # The extractor normalises in float32 itself; return a plain contiguous float32 tensor.
-        return self._fast(x).contiguous()
+        # float32, channels-last: the correlation's (B, h, w, C) view of it is then free.
+        return self._fast(x)
 
     @torch.inference_mode()
     def infer(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int,
