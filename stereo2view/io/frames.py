@@ -173,6 +173,8 @@ def write_image(
     spec = oiio.ImageSpec(w, h, c, _WRITE_TYPES[dt])
     if c in (2, 4):
         spec.attribute("oiio:UnassociatedAlpha", 1)  # our colour is not premultiplied
+    if ext == ".png":  # zlib level 6 (the default) is ~3x slower for a few % smaller files
+        spec.attribute("png:compressionLevel", 3)
     for key, value in (attrs or {}).items():
         spec.attribute(str(key), value)
     with atomic_target(p) as tmp:
