@@ -24,7 +24,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from stereo2view.errors import InputError, OutputError
-from stereo2view.io._atomic import atomic_target
+from stereo2view.io.frames import write_spec_atomic
 from stereo2view.types import Disparity
 
 log = logging.getLogger(__name__)
@@ -103,15 +103,7 @@ def write_disparity_exr(
         spec.attribute(k, v)
 
     p = Path(path)
-    with atomic_target(p) as tmp:
-        out = oiio.ImageOutput.create("openexr")
-        if out is None:
-            raise OutputError(f"cannot write {p}: {oiio.geterror()}")
-        try:
-            if not out.open(str(tmp), spec) or not out.write_image(data):
-                raise OutputError(f"cannot write {p}: {' '.join(out.geterror().split())}")
-        finally:
-            out.close()
+    write_spec_atomic(p, spec, data, "openexr")
     log.debug("wrote %s: channels %s", p, ", ".join(names))
 
 

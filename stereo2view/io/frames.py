@@ -177,16 +177,22 @@ def write_image(
         spec.attribute("png:compressionLevel", 3)
     for key, value in (attrs or {}).items():
         spec.attribute(str(key), value)
-    with atomic_target(p) as tmp:
-        out = oiio.ImageOutput.create(str(p) if p.suffix.lower() != JPS_SUFFIX else "jpeg")
+    write_spec_atomic(p, spec, data, str(p) if p.suffix.lower() != JPS_SUFFIX else "jpeg")
+    log.debug("wrote %s (%dx%d, %d ch, %s)", p, w, h, c, dt)
+
+
+def write_spec_atomic(path: Path, spec: oiio.ImageSpec, data: np.ndarray, fmt: str) -> None:
+    """Write ``data`` with OpenImageIO (format ``fmt``: a file name or format name) to a hidden
+    temporary file beside ``path``, then rename it; raises ``OutputError``."""
+    with atomic_target(path) as tmp:
+        out = oiio.ImageOutput.create(fmt)
         if out is None:
-            raise OutputError(f"cannot write {p}: {_oiio_error()}")
+            raise OutputError(f"cannot write {path}: {_oiio_error()}")
         try:
             if not out.open(str(tmp), spec) or not out.write_image(data):
-                raise OutputError(f"cannot write {p}: {_oiio_error(out)}")
+                raise OutputError(f"cannot write {path}: {_oiio_error(out)}")
         finally:
             out.close()
-    log.debug("wrote %s (%dx%d, %d ch, %s)", p, w, h, c, dt)
 
 
 # ---------------------------------------------------------------------------------------------
