@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..errors import S2VError
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .model.semidense import SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
@@ -89,3 +91,132 @@ class SemiDenseBackend:
             backend=self.name,
             version=self.version,
         )
+
+
+def resolve_device(device: str) -> torch.device:
+    """``cpu``, ``cuda`` or ``auto`` (cuda when available) -> a torch device; clear error otherwise."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise S2VError("--device cuda was asked for but this torch build sees no CUDA GPU; use --device cpu")
+    if device not in ("cpu", "cuda"):
+        raise S2VError(f"device must be cpu, cuda or auto, got {device!r}")
+    return torch.device(device)
+
+
+def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]]:
+    """Row ranges ``[y0, y1)`` of at most ``max_rows`` covering ``height`` with ``overlap`` rows
+    shared by neighbours (full-width strips: a horizontal search never crosses a strip)."""
+    if height <= max_rows:
+        return [(0, height)]
+    overlap = min(overlap, max_rows // 2)
+    step = max_rows - overlap
+    n = math.ceil((height - overlap) / step)
+    starts = [round(i * (height - max_rows) / (n - 1)) for i in range(n)]
+    return [(y, y + max_rows) for y in starts]
+
+
+@register_backend("learned", "the full learned model: semi-dense stage, then completion and refinement "
+                             "(dense maps of both views)")
+class LearnedBackend:
+    """Semi-dense stage + completion/refinement (``FullNet``) over any signed range at run time.
+
+    ``device``: ``cpu``, ``cuda`` or ``auto``. Frames above ``max_pixels`` run in full-width row
+    strips with ``overlap`` shared rows (linear blend), so memory stays bounded at 4K.
+    """
+
+    name = "learned"
+
+    def __init__(self, weights: str = "learned_v1", device: str = "auto", max_pixels: int = 2_400_000,
+                 overlap: int = 96, bf16: bool = True) -> None:
+        if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
+            ck = torch.load(weights, map_location="cpu", weights_only=False)
+            state, card = ck["model"], {"arch": ck.get("arch"), "config": ck["config"],
+                                        "sha256": f"step{ck['step']:07d}"}
+        else:
+            state, card = load_weights(weights)
+        if card.get("arch") != "FullNet":
+            raise S2VError(f"weights {weights!r} hold a {card.get('arch')} model, not the full model")
+        from .model.full import FullNet
+
+        self.device = resolve_device(device)
+        self.net = FullNet(**card["config"])
+        self.net.load_state_dict(state)
+        self.net.eval().to(self.device)
+        self.bf16 = bf16
+        if bf16 and self.device.type == "cpu":
+            self.net.stage1.freeze_for_inference()
+        self.max_pixels, self.overlap = max_pixels, overlap
+        self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
+
+    @torch.inference_mode()
+    def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
+        """One strip: ``(h, W, 3)`` images -> input-scale ``(h, W)`` tensors of both views."""
+        h, w = left.shape[:2]
+        div = self.net.divisor
+        lt = _to_tensor(left, div).to(self.device)
+        rt = _to_tensor(right, div).to(self.device)
+        kmin, kmax = candidate_range(drange.dmin, drange.dmax)
+        s1 = self.net.stage1
+        fused = self.bf16 and self.device.type == "cpu"
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
+            fl = s1._extract_fused(lt) if fused else s1.extract(lt)
+            fr = s1._extract_fused(rt) if fused else s1.extract(rt)
+        fl, fr = fl.float(), fr.float()
+        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False)
+        d_l = out.left.full.float()[0, :h, :w]
+        # Mirrored back; the padding then sits on the right again, so the real columns come first.
+        d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
+        up = {}
+        for name, reg, m in (("left", reg_l, out.mask_left), ("right", reg_r, out.mask_right)):
+            _, r = upsample_to_input(reg, h, w)
+            up[f"r_{name}"] = r[0]
+            m_up = F.interpolate(m[:, None].float(), scale_factor=4, mode="nearest")[0, 0, :h, :w]
+            up[f"valid_{name}"] = m_up > 0.5
+        return {"d_left": d_l, "d_right": d_r, **up}
+
+    def estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity:
+        drange.check_fits(pair.width)
+        h, w = pair.height, pair.width
+        rows = max(64, self.max_pixels // max(w, 1))
+        strips = row_strips(h, rows, self.overlap)
+        acc: dict[str, np.ndarray] = {}
+        weight = np.zeros((h, 1), np.float32)
+        for y0, y1 in strips:
+            run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
+            res = {k: v.cpu().numpy() for k, v in run.items()}
+            wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
+            for k, v in res.items():
+                if k not in acc:
+                    acc[k] = np.zeros((h, w), np.float32)
+                acc[k][y0:y1] += wy * v.astype(np.float32)
+            weight[y0:y1] += wy
+        out = {k: v / weight for k, v in acc.items()}
+        lo, hi = drange.dmin, drange.dmax
+        return Disparity(
+            left=np.clip(out["d_left"], lo, hi).astype(np.float32),
+            right=np.clip(out["d_right"], lo, hi).astype(np.float32),
+            confidence=out["r_left"].astype(np.float32),
+            valid=out["valid_left"] > 0.5,
+            confidence_right=out["r_right"].astype(np.float32),
+            valid_right=out["valid_right"] > 0.5,
+            range=drange,
+            backend=self.name,
+            version=self.version,
+        )
+
+
+def _strip_weights(y0: int, y1: int, height: int, overlap: int) -> np.ndarray:
+    """Linear ramps over the ``overlap`` rows a strip shares with a neighbour, 1 elsewhere."""
+    n = y1 - y0
+    wgt = np.ones(n, np.float32)
+    if overlap <= 0:
+        return wgt
+    ramp = (np.arange(overlap, dtype=np.float32) + 0.5) / overlap
+    if y0 > 0:
+        wgt[:overlap] = np.minimum(wgt[:overlap], ramp)
+    if y1 < height:
+        wgt[-overlap:] = np.minimum(wgt[-overlap:], ramp[::-1])
+    return wgt

@@ -259,3 +259,36 @@ def sample_scene_range(rng: np.random.Generator, search: tuple[int, int]) -> tup
     span = (hi - lo) * frac
     a = lo + rng.uniform(0, (hi - lo) - span)
     return a, a + span
+
+
+def sample_movie_ranges(rng: np.random.Generator, width: int, n: int,
+                        limit: float = 192.0) -> tuple[tuple[int, int], list[tuple[float, float]]]:
+    """A batch's search range and ``n`` scene ranges distributed like real footage.
+
+    Real stereo spans a few % to ~25 % of the width (3D movies: a few %, converged, both signs;
+    parallel rigs: ``d >= 0`` with the far end near 0), not the whole search range. So the scene
+    span is drawn first (log-uniform 2-30 % of the width), placed converged or parallel, and the
+    search range is that span plus random margins, sometimes a wide symmetric range (the model
+    must give the same answer whatever the range). Each scene takes 60-100 % of the span.
+    """
+    max_abs = min(limit, 0.45 * width)
+    span = max(6.0, float(np.exp(rng.uniform(np.log(0.02), np.log(0.30)))) * width)
+    span = min(span, 1.6 * max_abs)
+    if rng.random() < 0.35:  # parallel cameras: far end a little above 0
+        lo = rng.uniform(0.0, 0.08) * width
+    else:  # converged: the screen plane somewhere inside the span
+        lo = -span * rng.uniform(0.1, 0.9) + rng.normal(0, 0.02) * width
+    lo = float(np.clip(lo, -max_abs, max_abs - span))
+    hi = lo + span
+    if rng.random() < 0.2:
+        wide = rng.uniform(max(abs(lo), abs(hi)) + 4, max(max_abs, max(abs(lo), abs(hi)) + 5))
+        search = (-wide, wide)
+    else:
+        search = (lo - rng.uniform(2, 0.3 * span + 8), hi + rng.uniform(2, 0.3 * span + 8))
+    search_i = (int(np.floor(max(search[0], -max_abs - 8))), int(np.ceil(min(search[1], max_abs + 8))))
+    scenes = []
+    for _ in range(n):
+        s = span * rng.uniform(0.6, 1.0)
+        a = lo + rng.uniform(0, span - s)
+        scenes.append((a, a + s))
+    return search_i, scenes

@@ -49,15 +49,58 @@ def _to_rgb_float(img: np.ndarray) -> np.ndarray:
     return np.clip(img / max(float(img.max()), 1e-6), 0, 1) if img.max() > 1 else img
 
 
+# The original files of ../shared/data/textures (MANIFEST.md, before its PROVENANCE.csv rows), all
+# permissive: scikit-learn's CC BY 2.0 photos, scikit-image's public-domain/CC0 images, Kodak.
+_ORIGINAL_PERMISSIVE = ("china.jpg", "flower.jpg", "skimage_", "kodim")
+# Licence words of PROVENANCE.csv rows that carry no research-only or share-alike condition.
+_PERMISSIVE_WORDS = ("kodak lossless", "public domain", "public-domain", "cc0", "cc-by-4.0", "cc-by-3.0",
+                     "cc by 2.0", "cc by 3.0", "attribution 2.0", "unsplash", "pexels", "bsd",
+                     "apache-2.0", "poly haven")
+
+
+def is_permissive(licence: str) -> bool:
+    """True for a PROVENANCE.csv licence free of research-only, GPL or share-alike terms."""
+    text = licence.lower()
+    if any(bad in text for bad in ("research", "non-commercial", "gpl", "-sa", "by-sa", "no sale")):
+        return False
+    return any(word in text for word in _PERMISSIVE_WORDS)
+
+
+def permissive_texture_files(data_dir: Path) -> list[Path]:
+    """Image files under ``data_dir`` (``../shared/data``) that are free to train shipped weights on:
+    every file of ``textures_permissive/`` and the permissive rows of ``textures/`` (its original
+    files and the PROVENANCE.csv rows whose licence passes :func:`is_permissive`)."""
+    import csv
+
+    files: list[Path] = []
+    tex = data_dir / "textures"
+    if tex.is_dir():
+        files += [p for p in sorted(tex.iterdir())
+                  if p.suffix.lower() in _IMAGE_EXT and p.name.startswith(_ORIGINAL_PERMISSIVE)]
+        prov = tex / "PROVENANCE.csv"
+        if prov.exists():
+            with prov.open(newline="") as fh:
+                files += [tex / r["file"] for r in csv.DictReader(fh) if is_permissive(r["license"])]
+    perm = data_dir / "textures_permissive"
+    if perm.is_dir():
+        files += sorted(p for p in perm.rglob("*") if p.suffix.lower() in _IMAGE_EXT)
+    return [p for p in files if p.exists()]
+
+
 class TexturePool:
-    """A cache of photos (uint8, long side at most ``max_side``) to crop textures from."""
+    """A cache of photos (uint8, long side at most ``max_side``) to crop textures from.
+
+    ``files``: an explicit list of image files (e.g. :func:`permissive_texture_files`); otherwise
+    every image under ``root``.
+    """
 
     def __init__(self, root: Path | None = None, max_side: int = 640, use_skimage: bool = True,
-                 limit: int | None = None) -> None:
+                 limit: int | None = None, files: list[Path] | None = None) -> None:
         self.images: list[np.ndarray] = []
         root = root if root is not None else find_texture_root()
-        if root is not None and root.is_dir():
-            files = sorted(p for p in root.rglob("*") if p.suffix.lower() in _IMAGE_EXT)
+        if files is not None or (root is not None and root.is_dir()):
+            if files is None:
+                files = sorted(p for p in root.rglob("*") if p.suffix.lower() in _IMAGE_EXT)
             if limit is not None:
                 files = files[:limit]
             for p in files:

@@ -177,7 +177,14 @@ class SemiDenseNet(nn.Module):
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 fl = self.extract(left)
                 fr = self.extract(right)
-        fl, fr = fl.float(), fr.float()
+        return self.regress_features(fl.float(), fr.float(), kmin, kmax, valid_width, max_chunk_bytes)
+
+    @torch.inference_mode()
+    def regress_features(self, fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int,
+                         valid_width: int | None = None,
+                         max_chunk_bytes: int = 64 << 20) -> tuple[Regression, Regression]:
+        """Left- and right-referenced regressions from float32 features ``(B, C, h, w)``, the
+        cost volume built and dropped in row chunks of at most ``max_chunk_bytes``."""
         b, _, h, w = fl.shape
         d = kmax - kmin + 1
         rows = max(1, int(max_chunk_bytes // (b * w * d * 4 * 6)))  # ~6 live (B, D, rows, w) buffers

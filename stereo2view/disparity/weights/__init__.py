@@ -63,7 +63,8 @@ def export_checkpoint(checkpoint: Path, name: str, dest: Path | None = None,
     save_file({k: v.contiguous() for k, v in ck["model"].items()}, str(tmp))
     tmp.chmod(0o644)
     tmp.replace(tensor_path)
-    card = {"name": name, "arch": "SemiDenseNet", "config": ck["config"], "sha256": sha256_of(tensor_path),
+    card = {"name": name, "arch": ck.get("arch", "SemiDenseNet"), "config": ck["config"],
+            "sha256": sha256_of(tensor_path),
             "step": ck["step"], "train_wall_s": round(ck.get("wall", 0.0), 1),
             "train_config": ck.get("train_config", {}), **(extra or {})}
     (dest / f"{name}.json").write_text(json.dumps(card, indent=2) + "\n")

@@ -1,0 +1,151 @@
+"""Speed of the full learned model at 1080p, split by stage, with its FLOP floor, and sgbm beside it.
+
+    python benchmarks/speed_learned.py --size 1920x1080 --range -100 100 --repeat 3 \
+        [--weights learned_v1] [--pipeline-frames 30] [--json out.json]
+
+Prints JSON:
+* ``stages_s``: features (both views), correlation + regression (both reference views), completion
+  + refinement (both views, one batch), and the whole ``LearnedBackend.estimate`` (strips, clamps,
+  masks), best of ``--repeat``;
+* ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
+  correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
+  bf16 2048^3 matmuls) and ``floor_s``: the time the FLOPs imply at that rate;
+* ``sgbm_s``: the sgbm backend on the same pair in the same run;
+* with ``--pipeline-frames N``: ``benchmarks/speed_pipeline.py`` on an N-frame 1080p SBS clip for
+  ``learned`` and ``sgbm`` (decode, disparity, synthesis of one view pair, encode; per frame);
+* ``peak_rss_mib`` of this process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from stereo2view.disparity.base import create_backend
+from stereo2view.disparity.learned import _to_tensor
+from stereo2view.disparity.model.semidense import candidate_range
+from stereo2view.evaluation.speed import synthetic_pair
+from stereo2view.types import DisparityRange
+
+
+def _best(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def matmul_rate(dtype: torch.dtype, n: int = 2048) -> float:
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    torch.matmul(a, b)
+    t = _best(lambda: torch.matmul(a, b), 3)
+    return 2 * n**3 / t / 1e9
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", default="1920x1080")
+    ap.add_argument("--range", type=float, nargs=2, default=(-100, 100))
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--weights", default="learned_v1")
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--pipeline-frames", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    w, h = map(int, a.size.lower().split("x"))
+    drange = DisparityRange(*a.range)
+    pair, _ = synthetic_pair(w, h, drange)
+    be = create_backend("learned", weights=a.weights, device="cpu")
+    net = be.net
+    s1 = net.stage1
+    be.estimate(pair, drange)  # warm-up (oneDNN primitives)
+    lt, rt = _to_tensor(pair.left, net.divisor), _to_tensor(pair.right, net.divisor)
+    kmin, kmax = candidate_range(drange.dmin, drange.dmax)
+    with torch.inference_mode():
+        t_feat = _best(lambda: (s1._extract_fused(lt), s1._extract_fused(rt)), a.repeat)
+        fl, fr = s1._extract_fused(lt).float(), s1._extract_fused(rt).float()
+        vw = math.ceil(w / 4)
+        t_corr = _best(lambda: s1.regress_features(fl, fr, kmin, kmax, vw), a.repeat)
+        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, vw)
+
+        def complete():
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False)
+
+        t_comp = _best(complete, a.repeat)
+        with FlopCounterMode(display=False) as fc_feat:
+            s1.extract(lt)
+        with FlopCounterMode(display=False) as fc_comp:
+            complete()
+    t_all = _best(lambda: be.estimate(pair, drange), a.repeat)
+    d = kmax - kmin + 1
+    hq, wq = fl.shape[-2:]
+    corr_flop = 2 * 2 * hq * wq * fl.shape[1] * d  # both reference views, one dot product per candidate
+    gflop = {
+        "features": 2 * fc_feat.get_total_flops() / 1e9,
+        "correlation": corr_flop / 1e9,
+        "completion": fc_comp.get_total_flops() / 1e9,
+    }
+    gflop["total"] = sum(gflop.values())
+    rates = {"fp32": matmul_rate(torch.float32), "bf16": matmul_rate(torch.bfloat16)}
+    sgbm = create_backend("sgbm")
+    sgbm.estimate(pair, drange)
+    t_sgbm = _best(lambda: sgbm.estimate(pair, drange), a.repeat)
+    out = {
+        "size": [w, h],
+        "range": [drange.dmin, drange.dmax],
+        "threads": torch.get_num_threads(),
+        "weights": be.version,
+        "stages_s": {
+            "features_both_views": round(t_feat, 3),
+            "correlation_regression_both": round(t_corr, 3),
+            "completion_refinement_both": round(t_comp, 3),
+            "backend_estimate": round(t_all, 3),
+        },
+        "gflop": {k: round(v, 2) for k, v in gflop.items()},
+        "matmul_gflops": {k: round(v, 1) for k, v in rates.items()},
+        "floor_s_at_bf16_rate": round(gflop["total"] / rates["bf16"], 3),
+        "sgbm_s": round(t_sgbm, 3),
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }
+    if a.pipeline_frames:
+        script = Path(__file__).with_name("speed_pipeline.py")
+        out["pipeline"] = {}
+        for model in ("learned", "sgbm"):
+            r = subprocess.run(
+                [
+                    sys.executable,
+                    str(script),
+                    "--frames",
+                    str(a.pipeline_frames),
+                    "--model",
+                    model,
+                    "--range",
+                    *map(str, a.range),
+                ],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            out["pipeline"][model] = json.loads(r.stdout)
+    text = json.dumps(out, indent=2)
+    print(text)
+    if a.json:
+        a.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

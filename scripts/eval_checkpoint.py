@@ -1,0 +1,54 @@
+"""Transfer check of a training checkpoint on the dev scenes (to stop a run that does not
+transfer, not to pick constants: held-out scenes judge the result).
+
+    python scripts/eval_checkpoint.py runs/full/last.pt [--datasets middlebury2006 ...] [--sgbm]
+
+Prints, per dataset, dense bad-2 / EPE over all GT pixels (plain protocol) of the checkpoint's
+completed map and, with ``--sgbm``, of sgbm in the same run; appends a JSON line to
+``<checkpoint folder>/dev_transfer.jsonl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from stereo2view.evaluation.disparity_eval import evaluate_disparity
+
+DEFAULT_SETS = ("middlebury2006", "middlebury2003", "motorcycle", "middlebury2014q", "kitti2015")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint", type=Path)
+    ap.add_argument("--datasets", nargs="+", default=list(DEFAULT_SETS))
+    ap.add_argument("--sgbm", action="store_true", help="score sgbm in the same run")
+    ap.add_argument("--protocols", nargs="+", default=["plain"])
+    args = ap.parse_args()
+    import torch
+
+    step = torch.load(args.checkpoint, map_location="cpu", weights_only=False)["step"]
+    names = ["learned"] + (["sgbm"] if args.sgbm else [])
+    t = time.time()
+    res = evaluate_disparity(
+        args.datasets,
+        names,
+        args.protocols,
+        backend_kwargs={"learned": {"weights": str(args.checkpoint), "device": "cpu"}},
+    )
+    rows = {}
+    for dname, d in res["datasets"].items():
+        for b in names:
+            for proto in args.protocols:
+                m = d["mean"][b][proto]["dense"]["all"]
+                rows[f"{dname}/{b}/{proto}"] = {"bad2": round(m["bad2"], 3), "epe": round(m["epe"], 3)}
+                print(f"{dname:18s} {b:8s} {proto:6s} bad2 {m['bad2']:6.2f}  epe {m['epe']:6.3f}")
+    line = {"step": step, "seconds": round(time.time() - t, 1), "results": rows}
+    with (args.checkpoint.parent / "dev_transfer.jsonl").open("a") as fh:
+        fh.write(json.dumps(line) + "\n")
+
+
+if __name__ == "__main__":
+    main()

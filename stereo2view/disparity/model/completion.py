@@ -1,0 +1,212 @@
+"""Stage 2 of the method: completion and refinement of the semi-dense map (paper Sec. 2.2).
+
+Conventions: every map here is left-referenced, ``d = x_L - x_R``. A right-referenced problem
+is handed in mirrored (``flip(right) / flip(left)``): the mirrored right view then plays the
+left view and its disparities keep their sign. Stage-1 maps arrive at feature scale (1/4, in
+feature px); outputs are in **input px** at 1/16, 1/8, 1/4, 1/2 and full resolution.
+
+Range freedom: disparities enter the network normalised, ``x = (d - c) / s``, with ``c`` the
+median and ``s`` a robust spread of the *semi-dense* values of that image (never the search
+range). Shifting the right view by ``t`` px shifts ``c`` by ``t`` and leaves ``x`` unchanged, so
+the output shifts by ``t``; widening the search range changes neither. Every output is the
+background-filled semi-dense map plus a learned residual ``s * r``, so an untrained (zero)
+residual head reproduces the filled map exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .features import ResBlock, conv_bn
+
+SCALE = 4  # input px per feature px (stage 1)
+MIN_SPREAD = 2.0  # feature px: the normalising spread of a near-flat scene
+CLAMP = 6.0  # normalised inputs are clipped to +-CLAMP (outliers of stage 1)
+
+
+def fill_background_torch(d: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Row-wise background fill of ``(B, h, w)`` maps: each invalid run takes the smaller (farther)
+    of its two bordering valid values, one neighbour at the frame border; rows with no valid pixel
+    take the image's median valid value (0 if none). Valid pixels are unchanged."""
+    b, h, w = d.shape
+    cols = torch.arange(w, device=d.device).expand(b, h, w)
+    left_idx = torch.where(valid, cols, -1).cummax(-1).values
+    right_idx = torch.where(valid, cols, w).flip(-1).cummin(-1).values.flip(-1)
+    left_val = d.gather(-1, left_idx.clamp(0, w - 1))
+    right_val = d.gather(-1, right_idx.clamp(max=w - 1))
+    inf = torch.full_like(d, float("inf"))
+    left_val = torch.where(left_idx >= 0, left_val, inf)
+    right_val = torch.where(right_idx < w, right_val, inf)
+    filled = torch.minimum(left_val, right_val)
+    centre, _ = robust_stats(d, valid)
+    filled = torch.where(torch.isinf(filled), centre.view(b, 1, 1).expand_as(d), filled)
+    return torch.where(valid, d, filled)
+
+
+def robust_stats(d: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-image ``(centre, spread)``, each ``(B,)``: median and (q90 - q10) of the valid values of
+    ``(B, h, w)`` maps (feature px), the spread at least :data:`MIN_SPREAD`. No valid pixel: 0 and
+    the minimum spread."""
+    b = d.shape[0]
+    centres, spreads = [], []
+    for i in range(b):
+        v = d[i][valid[i]]
+        if v.numel() < 8:
+            centres.append(d.new_zeros(()))
+            spreads.append(d.new_tensor(MIN_SPREAD))
+            continue
+        if v.numel() > 65536:  # a strided subsample is plenty for three quantiles
+            v = v[:: v.numel() // 65536]
+        q = torch.quantile(v.float(), v.new_tensor([0.1, 0.5, 0.9]).float())
+        centres.append(q[1].to(d.dtype))
+        spreads.append((q[2] - q[0]).clamp_min(MIN_SPREAD).to(d.dtype))
+    return torch.stack(centres), torch.stack(spreads)
+
+
+@dataclass
+class CompletionInputs:
+    """Stage-1 outputs for one (left-referenced) view, all at feature scale ``(B, h, w)``.
+
+    ``d_init`` and ``semi`` in feature px; ``mask`` bool (the semi-dense mask); ``reliability`` in
+    [0, 1]; ``features`` ``(B, C, h, w)`` the stage-1 left features; ``image`` ``(B, 3, H, W)`` RGB in
+    [0, 1] at input resolution, ``H = 4h``, ``W = 4w``.
+    """
+
+    d_init: torch.Tensor
+    mask: torch.Tensor
+    reliability: torch.Tensor
+    features: torch.Tensor
+    image: torch.Tensor
+
+
+@dataclass
+class CompletionOutputs:
+    """Disparities in input px, left-referenced: ``full`` ``(B, H, W)`` and the coarser training
+    outputs ``scales`` (1/16, 1/8, 1/4, 1/2 resolution, coarse to fine, each ``(B, h_s, w_s)``)."""
+
+    full: torch.Tensor
+    scales: list[torch.Tensor]
+
+
+def _up2(x: torch.Tensor) -> torch.Tensor:
+    return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+
+
+class _Decoder(nn.Module):
+    def __init__(self, cin: int, cskip: int, cout: int, res: bool = True) -> None:
+        super().__init__()
+        self.reduce = conv_bn(cin, cout, k=1)
+        self.fuse = nn.Sequential(conv_bn(cout + cskip, cout), *([ResBlock(cout)] if res else []))
+        self.head = nn.Conv2d(cout, 1, 3, 1, 1)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
+    def forward(self, x: torch.Tensor, skip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = F.interpolate(self.reduce(x), size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        x = self.fuse(torch.cat([x, skip], 1))
+        return x, self.head(x)
+
+
+class CompletionNet(nn.Module):
+    """Encoder-decoder from 1/4 down to 1/32 and back up to 1/2, then learned convex upsampling
+    to full resolution (the refinement step; RAFT-style 3x3 convex combination weights predicted
+    at 1/2 scale from image-guided features).
+
+    Inputs per pixel at 1/4: normalised ``d_init``, filled semi-dense map, semi-dense map x mask,
+    mask, reliability, the stage-1 features (detached) and the left image averaged to 1/4; the
+    1/2 decoder also sees the left image at 1/2.
+    """
+
+    def __init__(
+        self, feat_dim: int = 32, c4: int = 32, c8: int = 48, c16: int = 64, c32: int = 96, c2: int = 16
+    ) -> None:
+        super().__init__()
+        self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
+        self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
+        self.enc8 = nn.Sequential(conv_bn(c4, c8, stride=2), ResBlock(c8))
+        self.enc16 = nn.Sequential(conv_bn(c8, c16, stride=2), ResBlock(c16))
+        self.enc32 = nn.Sequential(conv_bn(c16, c32, stride=2), ResBlock(c32), ResBlock(c32))
+        self.head32 = nn.Conv2d(c32, 1, 3, 1, 1)
+        self.dec16 = _Decoder(c32, c16, c16)
+        self.dec8 = _Decoder(c16, c8, c8)
+        self.dec4 = _Decoder(c8, c4, c4, res=False)  # the fine levels stay light: 1080p on a CPU
+        self.img2 = nn.Sequential(nn.PixelUnshuffle(2), conv_bn(12, 16))
+        self.dec2 = _Decoder(c4, 16, c2, res=False)
+        self.upmask = nn.Conv2d(c2, 9 * 4, 3, 1, 1)  # convex weights for the 2x2 children
+        for m in (self.head32, self.upmask):
+            nn.init.zeros_(m.weight)
+            nn.init.zeros_(m.bias)
+        with torch.no_grad():  # start as a nearest-neighbour upsample (centre parent dominates)
+            self.upmask.bias.view(9, 4)[4] = 8.0
+        self.register_buffer("mean", torch.tensor((0.485, 0.456, 0.406)).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor((0.229, 0.224, 0.225)).view(1, 3, 1, 1), persistent=False)
+
+    @property
+    def divisor(self) -> int:
+        return 32  # the coarsest level is 1/32 of the input
+
+    def forward(self, inp: CompletionInputs, with_scales: bool = False) -> CompletionOutputs:
+        d_init, mask = inp.d_init, inp.mask
+        b, h, w = d_init.shape
+        if inp.image.shape[-2:] != (SCALE * h, SCALE * w):
+            raise ValueError(f"image {tuple(inp.image.shape)} does not match the 1/4-scale maps {h}x{w}")
+        centre, spread = robust_stats(d_init, mask)
+        c, s = centre.view(b, 1, 1), spread.view(b, 1, 1)
+        filled = fill_background_torch(d_init, mask)
+
+        def norm(x: torch.Tensor) -> torch.Tensor:
+            return ((x - c) / s).clamp(-CLAMP, CLAMP)
+
+        img = (inp.image - self.mean) / self.std
+        base4 = norm(filled).unsqueeze(1)  # (B, 1, h, w), normalised
+        x = torch.cat(
+            [
+                base4,
+                norm(d_init).unsqueeze(1),
+                (norm(d_init) * mask).unsqueeze(1),
+                mask.unsqueeze(1).to(d_init.dtype),
+                inp.reliability.unsqueeze(1),
+                inp.features.detach(),
+                F.avg_pool2d(img, SCALE),
+            ],
+            1,
+        )  # (B, feat_dim + 8, h, w)
+        e4 = self.enc4(x)
+        e8 = self.enc8(e4)
+        e16 = self.enc16(e8)
+        e32 = self.enc32(e16)
+        r32 = self.head32(e32)
+        x16, r16 = self.dec16(e32, e16)
+        x8, r8 = self.dec8(x16, e8)
+        x4, r4 = self.dec4(x8, e4)
+        x2, r2 = self.dec2(x4, self.img2(img))
+        base2 = _up2(base4)
+        out2 = base2 + r2  # (B, 1, 2h, 2w), normalised
+        full = convex_upsample2(out2, self.upmask(x2))  # (B, 1, 4h, 4w), normalised
+
+        def to_px(xn: torch.Tensor) -> torch.Tensor:  # (B, 1, h_s, w_s) normalised -> (B, h_s, w_s) px
+            return (xn[:, 0] * s + c) * SCALE
+
+        outs = []
+        if with_scales:
+            for r, k in ((r32, 8), (r16, 4), (r8, 2)):
+                outs.append(to_px(F.avg_pool2d(base4, k, ceil_mode=True) + r))
+            outs.append(to_px(base4 + r4))
+            outs.append(to_px(out2))
+        return CompletionOutputs(full=to_px(full), scales=outs)
+
+
+def convex_upsample2(x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Learned 2x upsampling: each child pixel is a softmax-weighted combination of the 3x3
+    parents around it (RAFT's convex upsampling). ``x`` ``(B, 1, h, w)``, ``weights``
+    ``(B, 36, h, w)`` -> ``(B, 1, 2h, 2w)``. Zero weights give a 3x3 box-blurred nearest upsample;
+    the network is initialised near nearest-neighbour (centre bias)."""
+    b, _, h, w = x.shape
+    m = torch.softmax(weights.view(b, 9, 4, h, w), dim=1)  # (B, 9, 4, h, w)
+    patches = F.unfold(F.pad(x, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, 1, h, w)
+    out = (m * patches).sum(1)  # (B, 4, h, w): children (dy, dx) in row-major order
+    return F.pixel_shuffle(out, 2)  # (B, 1, 2h, 2w)

@@ -1,0 +1,103 @@
+"""The whole learned model: semi-dense stage (features, correlation, reliability), then completion
+and refinement (paper Sec. 2.1 + 2.2), for both reference views.
+
+Convention: ``d = x_L - x_R``; left- and right-referenced maps share the sign. The right view's
+completion runs on the mirrored problem (``flip`` of the right-view inputs), which is a
+left-referenced problem with the same sign, so one completion network serves both views.
+Stage-1 inputs to the completion are detached: its gradients never reach stage 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from .completion import CompletionInputs, CompletionNet, CompletionOutputs
+from .semidense import Regression, SemiDenseNet, cost_volumes, regress
+
+LR_TOL_FEAT = 0.375  # left-right tolerance for the semi-dense mask, feature px (1.5 input px)
+
+
+def semi_dense_masks(
+    reg_l: Regression, reg_r: Regression, tau: float, tol: float = LR_TOL_FEAT
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Feature-scale semi-dense masks ``(B, h, w)`` of both views: ``r > tau`` and a left-right
+    check within ``tol`` feature px (a left pixel ``x`` matches right ``x - d``)."""
+    dl, dr = reg_l.disp, reg_r.disp
+    w = dl.shape[-1]
+    x = torch.arange(w, device=dl.device, dtype=dl.dtype)
+
+    def check(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int) -> torch.Tensor:
+        xm = torch.round(x + sign * d_ref)
+        inside = (xm >= 0) & (xm <= w - 1)
+        other = d_other.gather(-1, xm.clamp(0, w - 1).long())
+        return inside & ((other - d_ref).abs() <= tol)
+
+    return ((reg_l.reliability > tau) & check(dl, dr, -1), (reg_r.reliability > tau) & check(dr, dl, +1))
+
+
+@dataclass
+class FullOutputs:
+    """Training/inference outputs: stage-1 regressions (feature scale) and the completed maps of
+    the left view and the *mirrored* right view (input px, see :class:`CompletionOutputs`)."""
+
+    reg_left: Regression
+    reg_right: Regression
+    mask_left: torch.Tensor
+    mask_right: torch.Tensor
+    left: CompletionOutputs
+    right_mirrored: CompletionOutputs
+
+
+class FullNet(nn.Module):
+    """``SemiDenseNet`` + ``CompletionNet``; ``tau`` is the stage-1 reliability threshold."""
+
+    def __init__(self, stage1: dict | None = None, completion: dict | None = None, tau: float = 0.3) -> None:
+        super().__init__()
+        self.stage1 = SemiDenseNet(**(stage1 or {}))
+        feat_dim = self.stage1.features.head.out_channels
+        comp = dict(completion or {})
+        comp.setdefault("feat_dim", feat_dim)
+        self.completion = CompletionNet(**comp)
+        self.tau = tau
+        self.config = {"stage1": self.stage1.config, "completion": self.completion.config, "tau": tau}
+
+    @property
+    def divisor(self) -> int:
+        return max(self.stage1.divisor, self.completion.divisor)
+
+    def complete(
+        self,
+        left: torch.Tensor,
+        right: torch.Tensor,
+        fl: torch.Tensor,
+        fr: torch.Tensor,
+        reg_l: Regression,
+        reg_r: Regression,
+        with_scales: bool,
+    ) -> FullOutputs:
+        ml, mr = semi_dense_masks(reg_l, reg_r, self.tau)
+        b = left.shape[0]
+        inp = CompletionInputs(
+            d_init=torch.cat([reg_l.disp, reg_r.disp.flip(-1)]).detach(),
+            mask=torch.cat([ml, mr.flip(-1)]),
+            reliability=torch.cat([reg_l.reliability, reg_r.reliability.flip(-1)]).detach(),
+            features=torch.cat([fl, fr.flip(-1)]).detach(),
+            image=torch.cat([left, right.flip(-1)]),
+        )
+        out = self.completion(inp, with_scales=with_scales)
+        split = CompletionOutputs(out.full[:b], [s[:b] for s in out.scales])
+        split_r = CompletionOutputs(out.full[b:], [s[b:] for s in out.scales])
+        return FullOutputs(reg_l, reg_r, ml, mr, split, split_r)
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int) -> FullOutputs:
+        """Training path: ``(B, 3, H, W)`` RGB in [0, 1]; stage-1 log-probs kept for its loss."""
+        s1 = self.stage1
+        f = s1.extract(torch.cat([left, right], 0))
+        fl, fr = f.float().chunk(2, 0)
+        with torch.autocast(f.device.type, enabled=False):
+            cl, cr = cost_volumes(fl, fr, kmin, kmax, s1.log_scale.exp())
+            reg_l, reg_r = regress(cl, kmin, keep_log_prob=True), regress(cr, kmin, keep_log_prob=True)
+        return self.complete(left, right, fl, fr, reg_l, reg_r, with_scales=True)

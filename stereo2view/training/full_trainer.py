@@ -1,0 +1,247 @@
+"""Training of the whole learned model (stage 1 + completion/refinement) on procedural scenes.
+
+One run trains both stages at once with the paper's losses: stage 1 on ``l_dvr + l_ur + l_trr``
+(both views) and the completion on a multi-scale smooth-L1 against the dense ground truth (both
+views; the right one mirrored). The completion's inputs are detached, so it sees stage 1 as a
+frozen module at every step (the paper's "stage 1 frozen"); ``stage1_lr = 0`` freezes stage 1
+outright for a completion-only phase.
+
+Resumable and accumulating: ``<out>/last.pt`` holds the model, the optimiser, the step, the wall
+time, the torch RNG state and the data-stream position (batch ``i`` depends only on ``(seed, i)``),
+so a resumed run continues the same stream. ``<out>/log.csv`` has the loss terms per step and
+``<out>/val.csv`` dense bad-2 on a fixed synthetic validation set (never on dev data).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..disparity.model.full import FullNet
+from ..disparity.model.semidense import candidate_range
+from .data import Batch, SceneStream, make_batch
+from .losses import stage1_loss, to_feature_scale
+from .scenes import SceneConfig
+from .textures import TexturePool, find_texture_root, permissive_texture_files
+from .trainer import _to, _write_row
+
+log = logging.getLogger(__name__)
+
+SCALE_WEIGHTS = (0.2, 0.3, 0.5, 0.7, 1.0, 1.0)  # 1/32, 1/16, 1/8, 1/4, 1/2, full
+
+
+@dataclass
+class FullTrainConfig:
+    out: Path = Path("runs/full")
+    steps: int = 200_000
+    batch_size: int = 8
+    height: int = 192
+    width: int = 384
+    stage1_lr: float = 5e-4
+    completion_lr: float = 1e-3
+    seed: int = 1
+    threads: int = 2
+    workers: int = 1
+    device: str = "cpu"
+    max_hours: float | None = None  # stop (with a checkpoint) after this much wall time in this run
+    checkpoint_every: int = 100
+    val_every: int = 500
+    val_scenes: int = 32
+    textures: str = "permissive"  # "permissive" (shipped weights) or "all" (comparison runs only)
+    ranges: str = "movie"
+    bf16: bool = True
+    min_layers: int = 1
+    max_layers: int = 8
+    lr_half_every: int = 0  # steps; 0 = constant learning rates
+
+
+def texture_files(kind: str) -> list[Path] | None:
+    """The image files a run trains on: the permissive pool, or ``None`` for every texture."""
+    if kind == "all":
+        return None
+    if kind != "permissive":
+        raise ValueError(f"textures must be 'permissive' or 'all', got {kind!r}")
+    root = find_texture_root()
+    if root is None:
+        raise FileNotFoundError("no texture folder found (set STEREO2VIEW_TEXTURES or place ../shared)")
+    return permissive_texture_files(root.parent)
+
+
+def completion_loss(outs: list[torch.Tensor], full: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Weighted smooth-L1 (px) of every output, bilinearly brought to ``gt``'s ``(B, H, W)`` grid."""
+    h, w = gt.shape[-2:]
+    total = gt.new_zeros(())
+    for wt, o in zip(SCALE_WEIGHTS, [*outs, full], strict=True):
+        if o.shape[-2:] != (h, w):
+            o = F.interpolate(o.unsqueeze(1), size=(h, w), mode="bilinear", align_corners=False)[:, 0]
+        total = total + wt * F.smooth_l1_loss(o.float(), gt)
+    return total
+
+
+def batch_losses(net: FullNet, batch: Batch) -> dict[str, torch.Tensor]:
+    kmin, kmax = candidate_range(*batch.drange)
+    out = net(batch.left, batch.right, kmin, kmax)
+    losses: dict[str, torch.Tensor] = {}
+    s1 = []
+    for _view, reg, d, o in (
+        ("l", out.reg_left, batch.disp_left, batch.occ_left),
+        ("r", out.reg_right, batch.disp_right, batch.occ_right),
+    ):
+        dq, oq = to_feature_scale(d, o)
+        terms = stage1_loss(reg, dq, oq, kmin, 0.5)
+        s1.append(terms["total"])
+    losses["stage1"] = 0.5 * (s1[0] + s1[1])
+    comp_l = completion_loss(out.left.scales, out.left.full, batch.disp_left)
+    comp_r = completion_loss(out.right_mirrored.scales, out.right_mirrored.full, batch.disp_right.flip(-1))
+    losses["completion"] = 0.5 * (comp_l + comp_r)
+    losses["density"] = out.mask_left.float().mean().detach()
+    losses["total"] = losses["stage1"] + losses["completion"]
+    return losses
+
+
+@torch.no_grad()
+def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
+    """Dense bad-2 / EPE (all pixels) of the completed left map and of the background-filled
+    stage-1 map it starts from, plus the semi-dense density."""
+    from ..disparity.model.completion import fill_background_torch
+
+    net.eval()
+    acc = {"bad2": 0.0, "epe": 0.0, "bad2_fill": 0.0, "density": 0.0}
+    n = 0
+    for b in batches:
+        kmin, kmax = candidate_range(*b.drange)
+        with torch.autocast(b.left.device.type, dtype=torch.bfloat16):
+            out = net(b.left, b.right, kmin, kmax)
+        d = out.left.full.float()
+        gt = b.disp_left
+        fill = fill_background_torch(out.reg_left.disp.float(), out.mask_left) * 4
+        fill = F.interpolate(fill.unsqueeze(1), scale_factor=4, mode="bilinear", align_corners=False)[:, 0]
+        acc["bad2"] += float(((d - gt).abs() > 2).float().mean())
+        acc["epe"] += float((d - gt).abs().mean())
+        acc["bad2_fill"] += float(((fill - gt).abs() > 2).float().mean())
+        acc["density"] += float(out.mask_left.float().mean())
+        n += 1
+    net.train()
+    return {k: v / max(n, 1) for k, v in acc.items()}
+
+
+def _lr_scale(step: int, cfg: FullTrainConfig) -> float:
+    return 0.5 ** (step // cfg.lr_half_every) if cfg.lr_half_every else 1.0
+
+
+def train_full(cfg: FullTrainConfig, progress=None) -> Path:
+    """Train (or resume from ``<out>/last.pt``) and return the checkpoint path."""
+    torch.set_num_threads(cfg.threads)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    net = FullNet().to(cfg.device)
+    opt = torch.optim.Adam(
+        [
+            {"params": net.stage1.parameters(), "lr": cfg.stage1_lr, "name": "stage1"},
+            {"params": net.completion.parameters(), "lr": cfg.completion_lr, "name": "completion"},
+        ],
+        betas=(0.9, 0.999),
+    )
+    ckpt_path = cfg.out / "last.pt"
+    step, wall = 0, 0.0
+    if ckpt_path.exists():
+        ck = torch.load(ckpt_path, map_location=cfg.device, weights_only=False)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optim"])
+        step, wall = ck["step"], ck.get("wall", 0.0)
+        if "torch_rng" in ck:
+            torch.set_rng_state(ck["torch_rng"])
+        log.info("resumed from %s at step %d (%.2f h trained)", ckpt_path, step, wall / 3600)
+    files = texture_files(cfg.textures)
+    scene_cfg = SceneConfig(
+        height=cfg.height, width=cfg.width, min_layers=cfg.min_layers, max_layers=cfg.max_layers
+    )
+    val_pool = TexturePool(files=files)
+    val_batches = [
+        _to(
+            make_batch(
+                np.random.default_rng([cfg.seed + 10_000, i]), val_pool, 4, scene_cfg, ranges=cfg.ranges
+            ),
+            cfg.device,
+        )
+        for i in range(max(1, cfg.val_scenes // 4))
+    ]
+    del val_pool
+    stream = SceneStream(cfg.seed, step, cfg.batch_size, scene_cfg, texture_files=files, ranges=cfg.ranges)
+    loader = torch.utils.data.DataLoader(
+        stream,
+        batch_size=None,
+        num_workers=cfg.workers,
+        prefetch_factor=4 if cfg.workers else None,
+        persistent_workers=bool(cfg.workers),
+        multiprocessing_context="spawn" if cfg.workers else None,
+    )
+
+    def save() -> None:
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save(
+            {
+                "model": net.state_dict(),
+                "optim": opt.state_dict(),
+                "step": step,
+                "wall": wall,
+                "torch_rng": torch.get_rng_state(),
+                "data_stream": {"seed": cfg.seed, "next_batch": step},
+                "config": net.config,
+                "arch": "FullNet",
+                "train_config": {k: str(v) for k, v in asdict(cfg).items()},
+            },
+            tmp,
+        )
+        tmp.replace(ckpt_path)
+
+    net.train()
+    t_start = time.time()
+    t_last = t_start
+    it = iter(loader)
+    try:
+        while step < cfg.steps:
+            if cfg.max_hours is not None and time.time() - t_start > cfg.max_hours * 3600:
+                log.info("time budget reached at step %d", step)
+                break
+            batch = _to(next(it), cfg.device)
+            scale = _lr_scale(step, cfg)
+            for g in opt.param_groups:
+                g["lr"] = scale * (cfg.stage1_lr if g["name"] == "stage1" else cfg.completion_lr)
+            with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
+                losses = batch_losses(net, batch)
+            opt.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+            opt.step()
+            step += 1
+            now = time.time()
+            wall += now - t_last
+            t_last = now
+            row = {"step": step, "wall_s": round(wall, 1), "range": f"{batch.drange[0]}..{batch.drange[1]}"}
+            row.update({k: round(float(v.detach()), 5) for k, v in losses.items()})
+            if not all(math.isfinite(float(v.detach())) for v in losses.values()):
+                raise FloatingPointError(f"non-finite loss at step {step}: {row}")
+            _write_row(cfg.out / "log.csv", row)
+            if progress is not None:
+                progress(step, cfg.steps, row)
+            if step % cfg.checkpoint_every == 0:
+                save()
+            if step % cfg.val_every == 0:
+                v = validate(net, val_batches)
+                _write_row(
+                    cfg.out / "val.csv",
+                    {"step": step, "wall_s": round(wall, 1), **{k: round(x, 5) for k, x in v.items()}},
+                )
+                log.info("step %d val %s", step, v)
+    finally:
+        save()
+        del it
+    return ckpt_path

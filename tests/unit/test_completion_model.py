@@ -1,0 +1,133 @@
+"""Stage 2 (completion + refinement) and the full model: fill, normalisation, range freedom,
+mirroring, gradients, strips."""
+
+import numpy as np
+import pytest
+import torch
+
+from stereo2view.disparity.learned import _strip_weights, row_strips
+from stereo2view.disparity.model.completion import (
+    MIN_SPREAD,
+    CompletionInputs,
+    CompletionNet,
+    convex_upsample2,
+    fill_background_torch,
+    robust_stats,
+)
+from stereo2view.disparity.model.full import FullNet, semi_dense_masks
+from stereo2view.disparity.model.semidense import Regression
+from stereo2view.disparity.postprocess import fill_from_background
+
+
+def test_torch_fill_matches_the_numpy_background_fill():
+    rng = np.random.default_rng(0)
+    d = rng.uniform(-20, 20, (3, 17, 29)).astype(np.float32)
+    valid = rng.random((3, 17, 29)) > 0.6
+    out = fill_background_torch(torch.from_numpy(d), torch.from_numpy(valid)).numpy()
+    for i in range(3):
+        ref = fill_from_background(d[i], valid[i], median_ksize=0)
+        np.testing.assert_allclose(out[i], ref, atol=1e-6)
+
+
+def test_fill_hand_case_and_empty_rows():
+    d = torch.tensor([[[5.0, 0, 0, 2.0, 0, 9.0], [0, 0, 0, 0, 0, 0]]])
+    valid = torch.tensor([[[True, False, False, True, False, True], [False] * 6]])
+    out = fill_background_torch(d, valid)[0]
+    assert out[0].tolist() == [5.0, 2.0, 2.0, 2.0, 2.0, 9.0]  # the farther (smaller) neighbour
+    med = robust_stats(d, valid)[0]
+    assert torch.allclose(out[1], med.expand(6))  # a row with nothing valid takes the median
+
+
+def test_robust_stats_spread_floor():
+    d = torch.full((1, 8, 8), 3.0)
+    c, s = robust_stats(d, torch.ones(1, 8, 8, dtype=torch.bool))
+    assert float(c) == 3.0 and float(s) == MIN_SPREAD
+
+
+def test_convex_upsampling_keeps_constants_and_shapes():
+    x = torch.full((2, 1, 5, 7), 4.5)
+    w = torch.randn(2, 36, 5, 7)
+    y = convex_upsample2(x, w)
+    assert y.shape == (2, 1, 10, 14)
+    assert torch.allclose(y, torch.full_like(y, 4.5), atol=1e-5)
+
+
+def _inputs(b=2, h=16, w=24, shift=0.0, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    d = torch.rand(b, h, w, generator=g) * 10 - 3
+    return CompletionInputs(
+        d_init=d + shift,
+        mask=torch.rand(b, h, w, generator=g) > 0.3,
+        reliability=torch.rand(b, h, w, generator=g),
+        features=torch.randn(b, 32, h, w, generator=g),
+        image=torch.rand(b, 3, 4 * h, 4 * w, generator=g),
+    )
+
+
+def test_untrained_completion_reproduces_the_filled_map():
+    net = CompletionNet().eval()
+    inp = _inputs()
+    with torch.no_grad():
+        out = net(inp, with_scales=True)
+    fill = fill_background_torch(inp.d_init, inp.mask) * 4  # input px at 1/4
+    assert out.full.shape == (2, 64, 96)
+    assert [tuple(s.shape[-2:]) for s in out.scales] == [(2, 3), (4, 6), (8, 12), (16, 24), (32, 48)]
+    torch.testing.assert_close(out.scales[3], fill, atol=1e-4, rtol=0)
+    # A smooth map comes through to full resolution nearly unchanged (the upsampling starts near
+    # nearest-neighbour of the bilinear 1/2 map).
+    ramp = torch.linspace(-3, 7, 24).expand(2, 16, 24).contiguous()
+    smooth = CompletionInputs(
+        ramp, torch.ones(2, 16, 24, dtype=torch.bool), inp.reliability, inp.features, inp.image
+    )
+    with torch.no_grad():
+        full = net(smooth).full
+    expected = torch.nn.functional.interpolate(ramp[:, None] * 4, scale_factor=4, mode="bilinear")[:, 0]
+    assert (full - expected)[..., 4:-4].abs().max() < 1.0  # px, within a half step of the 1/2 grid
+
+
+def test_completion_is_shift_equivariant_with_nonzero_residuals():
+    torch.manual_seed(0)
+    net = CompletionNet().eval()
+    with torch.no_grad():  # random non-zero residual heads, as after training
+        for p in net.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+        a = net(_inputs(seed=2)).full
+        b = net(_inputs(seed=2, shift=5.0)).full  # +5 feature px = +20 input px
+    torch.testing.assert_close(b, a + 20.0, atol=1e-3, rtol=0)
+    inp = _inputs(seed=2)
+    fill = fill_background_torch(inp.d_init, inp.mask).repeat_interleave(4, 1).repeat_interleave(4, 2) * 4
+    assert (a - fill).abs().max() > 1e-2  # the residual does something
+
+
+def test_semi_dense_masks_left_right_check():
+    d = torch.full((1, 4, 10), 2.0)
+    reg = Regression(d, torch.full((1, 4, 10), 0.9))
+    ml, mr = semi_dense_masks(reg, reg, tau=0.3)
+    assert not ml[..., :2].any() and ml[..., 2:].all()  # left x < d matches outside the right view
+    assert mr[..., :8].all() and not mr[..., 8:].any()
+    low = Regression(d, torch.full((1, 4, 10), 0.2))
+    assert not semi_dense_masks(low, low, tau=0.3)[0].any()
+
+
+def test_full_net_training_path_and_detached_stage1():
+    torch.manual_seed(0)
+    net = FullNet()
+    left, right = torch.rand(1, 3, 64, 128), torch.rand(1, 3, 64, 128)
+    out = net(left, right, -4, 4)
+    assert out.left.full.shape == (1, 64, 128) and out.right_mirrored.full.shape == (1, 64, 128)
+    out.left.full.mean().backward()
+    assert all(p.grad is None for p in net.stage1.parameters())  # completion never trains stage 1
+    assert any(p.grad is not None for p in net.completion.parameters())
+
+
+@pytest.mark.parametrize("h,rows,overlap", [(100, 200, 16), (1080, 400, 64), (2160, 700, 96)])
+def test_row_strips_cover_with_overlap(h, rows, overlap):
+    strips = row_strips(h, rows, overlap)
+    assert strips[0][0] == 0 and strips[-1][1] == h
+    wsum = np.zeros(h)
+    for y0, y1 in strips:
+        assert y1 - y0 <= rows
+        wsum[y0:y1] += _strip_weights(y0, y1, h, overlap if len(strips) > 1 else 0)
+    assert (wsum > 0.4).all()
+    for (_, a1), (b0, _) in zip(strips, strips[1:], strict=False):
+        assert a1 - b0 >= overlap

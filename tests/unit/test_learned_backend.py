@@ -1,0 +1,61 @@
+"""The `learned` backend (full model) through its public API: contract, strips, devices, weights."""
+
+import numpy as np
+import pytest
+
+from stereo2view.disparity.base import create_backend, list_backends
+from stereo2view.disparity.learned import resolve_device
+from stereo2view.errors import S2VError
+from stereo2view.evaluation.speed import synthetic_pair
+from stereo2view.types import DisparityRange
+
+
+@pytest.fixture(scope="module")
+def backend():
+    return create_backend("learned", device="cpu")
+
+
+def test_registered_with_shipped_weights(backend):
+    assert "learned" in list_backends()
+    assert backend.version.startswith("learned_v1@")
+
+
+def test_contract_shapes_range_and_masks(backend):
+    drange = DisparityRange(-24, 24)
+    pair, gt = synthetic_pair(200, 96, drange)  # not a multiple of the divisor: padded and cropped
+    d = backend.estimate(pair, drange)
+    assert d.left.shape == d.right.shape == (96, 200)
+    assert d.left.dtype == np.float32 and np.isfinite(d.left).all() and np.isfinite(d.right).all()
+    assert d.left.min() >= -24 and d.left.max() <= 24
+    assert d.valid.dtype == np.bool_ and 0 <= d.confidence.min() and d.confidence.max() <= 1
+    assert d.backend == "learned" and d.range == drange
+
+
+def test_strips_bound_memory_and_agree(backend):
+    drange = DisparityRange(-16, 16)
+    pair, _ = synthetic_pair(160, 256, drange, seed=3)
+    whole = backend.estimate(pair, drange)
+    backend.max_pixels, old = 160 * 96, backend.max_pixels
+    try:
+        strips = backend.estimate(pair, drange)
+    finally:
+        backend.max_pixels = old
+    assert strips.left.shape == whole.left.shape
+    assert np.median(np.abs(strips.left - whole.left)) < 1.0
+
+
+def test_device_choice():
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type in {"cpu", "cuda"}
+    with pytest.raises(S2VError, match="device"):
+        resolve_device("tpu")
+    import torch
+
+    if not torch.cuda.is_available():
+        with pytest.raises(S2VError, match="CUDA"):
+            resolve_device("cuda")
+
+
+def test_wrong_architecture_is_refused():
+    with pytest.raises(S2VError, match="not the full model"):
+        create_backend("learned", weights="semidense_v1")
