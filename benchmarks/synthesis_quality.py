@@ -1,5 +1,9 @@
 """View-synthesis quality on Middlebury 2006 (third size): view3 from view1 + view5 at p = 0.5.
 
+``--targets view0 view6`` scores the extrapolated views instead (view k is at position
+``(k - 1) / 4``: view0 at -0.25, view6 at 1.25). ``--set engine=numpy`` runs the numpy reference
+synthesizer (the implementation before the compiled kernels), so one run can compare both.
+
 Disparities: ``gt`` uses disp1/3 (left) and disp5/3 (right), unknown (0) pixels filled from the
 background (:func:`stereo2view.disparity.postprocess.fill_from_background`); ``sgbm`` uses the
 classical backend over ``--range``. PSNR (peak 1, whole image, RGB) against the real view3.
@@ -59,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--range", default="0:96", help="sgbm search range MIN:MAX, px")
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="SynthesisConfig overrides")
+    ap.add_argument("--targets", nargs="+", default=["view3"], help="views to synthesize and score")
     args = ap.parse_args(argv)
     if not args.data.is_dir():
         print(json.dumps({"error": f"no data at {args.data}"}))
@@ -79,20 +84,25 @@ def main(argv: list[str] | None = None) -> int:
         for name in args.scenes:
             scene = args.data / name
             pair = StereoPair(read_rgb(scene / "view1.png"), read_rgb(scene / "view5.png"))
-            target = read_rgb(scene / "view3.png")
             disp = gt_disparity(scene, drange) if source == "gt" else SGBMBackend().estimate(pair, drange)
-            t0 = time.perf_counter()
-            view = synthesize_view(pair, disp, 0.5, cfg)
-            t_syn += time.perf_counter() - t0
-            rows[name] = {
-                "psnr": round(psnr(view.image, target), 2),
-                "holes": round(float(view.holes.mean()), 4),
-            }
+            for tname in args.targets:
+                target = read_rgb(scene / f"{tname}.png")
+                pos = (int(tname[4:]) - 1) / 4.0
+                t0 = time.perf_counter()
+                view = synthesize_view(pair, disp, pos, cfg)
+                t_syn += time.perf_counter() - t0
+                rows[name if len(args.targets) == 1 else f"{name}/{tname}"] = {
+                    "psnr": round(psnr(view.image, target), 2),
+                    "holes": round(float(view.holes.mean()), 4),
+                }
         result[source] = {
             "scenes": rows,
             "mean_psnr": round(float(np.mean([r["psnr"] for r in rows.values()])), 2),
             "synthesis_s_per_view": round(t_syn / len(rows), 3),
         }
+        for tname in args.targets if len(args.targets) > 1 else ():
+            vals = [r["psnr"] for k, r in rows.items() if k.endswith("/" + tname)]
+            result[source][f"mean_psnr_{tname}"] = round(float(np.mean(vals)), 2)
     print(json.dumps(result, indent=1))
     return 0
 

@@ -17,6 +17,7 @@ from contextlib import contextmanager
 
 from ..config import DEFAULT_RANGE, DEFAULT_VIEWS, EXPORTS, LAYOUTS, PACKS, build_config
 from ..disparity.base import list_backends
+from ..displays import DISPLAYS, QUILT_FITS
 from .main import PROG, Parser, global_options, setup_logging, version_string
 
 log = logging.getLogger("stereo2view.cli")
@@ -180,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "--pack",
         choices=PACKS,
-        help="sbs|hsbs|tab|htab: a stereo pair (exactly two positions); quilt: Looking Glass quilt "
+        help="sbs|hsbs|tab|htab: a stereo pair (exactly two positions); anaglyph: red-cyan (Dubois) "
+        "of two positions, to check depth on a plain screen; quilt: Looking Glass quilt "
         "(view 0 bottom-left); separate: one video/image per view; frames: one image sequence "
         "folder per view; none: no views (with --export); auto (default): see below",
     )
@@ -188,7 +190,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--quilt-grid",
         type=_grid,
         metavar="COLSxROWS",
-        help="quilt grid (default: 45 -> 5x9, 48 -> 6x8, else near-square)",
+        help="quilt grid (default: the --quilt display's, else 45 -> 5x9, 48 -> 8x6, near-square)",
+    )
+    g.add_argument(
+        "--quilt",
+        choices=sorted(DISPLAYS),
+        help="Looking Glass display: its quilt grid, size and view aspect (manufacturer's figures); "
+        "views are rendered at their tile size: "
+        + "; ".join(f"{k} = {d.cols}x{d.rows} at {d.width}x{d.height}" for k, d in DISPLAYS.items()),
+    )
+    g.add_argument(
+        "--quilt-size",
+        type=_grid,
+        metavar="WxH",
+        help="quilt frame size in px (overrides the display's; views rendered at WxH / grid)",
+    )
+    g.add_argument(
+        "--quilt-fit",
+        choices=QUILT_FITS,
+        help="input aspect differs from the display's: pad (default, whole picture) or crop (fill)",
     )
     g.add_argument(
         "--export",
@@ -265,6 +285,9 @@ _SETTING_KEYS = (
     "positions",
     "pack",
     "quilt_grid",
+    "quilt",
+    "quilt_size",
+    "quilt_fit",
     "export",
     "preview",
     "preview_every",

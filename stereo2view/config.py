@@ -20,6 +20,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .displays import DISPLAYS, QUILT_FITS
 from .errors import S2VError
 from .synthesis.views import SynthesisConfig, evenly_spaced_positions
 from .types import DisparityRange
@@ -56,7 +57,7 @@ __all__ = [
 
 LAYOUTS = ("auto", "sbs", "hsbs", "tab", "htab")
 STEREO_PACKS = ("sbs", "hsbs", "tab", "htab")
-PACKS = ("auto", *STEREO_PACKS, "quilt", "separate", "frames", "none")
+PACKS = ("auto", *STEREO_PACKS, "anaglyph", "quilt", "separate", "frames", "none")
 EXPORTS = ("disparity", "confidence", "depth")
 TEMPORAL_MODES = ("auto", "on", "off")
 #: Video outputs are written in segments of this many frames (joined at the end; see --resume).
@@ -189,6 +190,11 @@ class OutputConfig:
     ``pack``: one of :data:`PACKS`; ``auto`` = the input's own packing for two views, a quilt
     for three or more, one plain stream for one view. ``export``: subset of :data:`EXPORTS`.
     ``quilt_grid``: ``(cols, rows)`` or ``None`` for the default grid.
+    ``quilt``: a display of :data:`stereo2view.displays.DISPLAYS` (grid, quilt size and view
+    aspect from the manufacturer; views rendered at their tile size); ``quilt_size``: ``(w, h)``
+    of the quilt frame (with or without ``quilt``); ``quilt_fit``: ``pad`` or ``crop`` where
+    the input's aspect differs from the display's. Neither ``quilt`` nor ``quilt_size``: tiles
+    at the input size (the legacy quilt).
     ``preview``: also write preview PNGs (:mod:`stereo2view.preview`) of some frames;
     ``preview_every``: every Nth processed frame from the first (``None``: about 5 per run).
     """
@@ -197,6 +203,9 @@ class OutputConfig:
     pack: str = "auto"
     export: tuple[str, ...] = ()
     quilt_grid: tuple[int, int] | None = None
+    quilt: str | None = None
+    quilt_size: tuple[int, int] | None = None
+    quilt_fit: str = "pad"
     preview: bool = False
     preview_every: int | None = None
 
@@ -210,6 +219,12 @@ class OutputConfig:
             raise S2VError(f"unknown --export {bad[0]!r}; choose from: {', '.join(EXPORTS)}")
         if self.quilt_grid is not None and (len(self.quilt_grid) != 2 or min(self.quilt_grid) < 1):
             raise S2VError(f"quilt grid must be COLSxROWS with both >= 1, got {self.quilt_grid}")
+        if self.quilt is not None and self.quilt not in DISPLAYS:
+            raise S2VError(f"unknown --quilt {self.quilt!r}; choose one of: {', '.join(DISPLAYS)}")
+        if self.quilt_size is not None and (len(self.quilt_size) != 2 or min(self.quilt_size) < 16):
+            raise S2VError(f"--quilt-size must be WxH with both >= 16, got {self.quilt_size}")
+        if self.quilt_fit not in QUILT_FITS:
+            raise S2VError(f"unknown --quilt-fit {self.quilt_fit!r}; choose one of: {', '.join(QUILT_FITS)}")
         if self.preview_every is not None and self.preview_every < 1:
             raise S2VError(f"--preview-every must be >= 1, got {self.preview_every}")
 
@@ -281,7 +296,7 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         out, n = self.output, len(self.views.positions)
-        if out.pack in STEREO_PACKS and n != 2:
+        if out.pack in (*STEREO_PACKS, "anaglyph") and n != 2:
             raise S2VError(f"--pack {out.pack} needs exactly two view positions, got {n}")
         if out.pack not in ("none", "auto") and n == 0:
             raise S2VError(f"--pack {out.pack} needs at least one view")
@@ -382,6 +397,9 @@ SETTINGS: dict[str, Setting] = {
     "pack": Setting("output", _str, "--pack"),
     "export": Setting("output", _names, "--export"),
     "quilt_grid": Setting("output", _grid, "--quilt-grid"),
+    "quilt": Setting("output", _str, "--quilt"),
+    "quilt_size": Setting("output", _grid, "--quilt-size"),
+    "quilt_fit": Setting("output", _str, "--quilt-fit"),
     "preview": Setting("output", _bool, "--preview"),
     "preview_every": Setting("output", _int, "--preview-every"),
     "segment_frames": Setting("output", _int, "--segment-frames"),
@@ -444,7 +462,7 @@ class Preset:
                 parts.append(flag if value else "")
             elif key == "export":
                 parts.append(f"{flag} {','.join(value)}")
-            elif key == "quilt_grid":
+            elif key in ("quilt_grid", "quilt_size"):
                 parts.append(f"{flag} {value[0]}x{value[1]}")
             elif isinstance(value, tuple):
                 parts.append(f"{flag} " + " ".join(f"{v:g}" for v in value))
@@ -597,6 +615,9 @@ def config_from_settings(
         pack=pack,
         export=export,
         quilt_grid=s.get("quilt_grid"),
+        quilt=s.get("quilt"),
+        quilt_size=s.get("quilt_size"),
+        quilt_fit=s.get("quilt_fit", "pad"),
         preview=bool(s.get("preview", False)) or "preview_every" in s,  # --preview-every N implies it
         preview_every=s.get("preview_every"),
     )

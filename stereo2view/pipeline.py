@@ -33,10 +33,11 @@ import numpy as np
 from .config import STEREO_PACKS, PipelineConfig
 from .disparity.autorange import estimate_input_range
 from .disparity.base import create_backend
+from .displays import compose_quilt, quilt_codec, quilt_spec, resize_for_views
 from .errors import Cancelled, InputError, OutputError, S2VError
 from .io.exr import depth_from_disparity, write_disparity_exr
 from .io.frames import find_frames, image_extensions, write_image
-from .io.layouts import Layout, default_quilt_grid, pack_pair, quilt
+from .io.layouts import Layout, anaglyph, default_quilt_grid, pack_pair, quilt
 from .io.source import SourceInfo, open_stereo_source
 from .io.video import VIDEO_EXTENSIONS
 from .preview import frame_previews
@@ -82,6 +83,7 @@ class Stream:
     kind: str  # "video" | "image" | "sequence"
     compose: Callable[[Sequence[View]], np.ndarray]
     label: str
+    codec: str | None = None  # video encoder; None = the container's default
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,7 @@ class OutputPlan:
     image_dtype: np.dtype
     frame_names: tuple[str, ...] | None = None  # names of image-sequence frames (frame inputs)
     preview_dir: Path | None = None  # --preview PNGs
+    render_size: tuple[int, int] | None = None  # (w, h) views are synthesized at (display quilts)
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -161,6 +164,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
     squeezed = info.layout if info.layout is not None and info.layout.half else None
     show = partial(_unsqueeze, layout=squeezed)
     specs: list[tuple[str, Callable[[Sequence[View]], np.ndarray], str]] = []  # (suffix, compose, label)
+    render_size = None
     if pack in STEREO_PACKS:
         if n != 2:
             raise S2VError(f"--pack {pack} needs exactly two view positions, got {n}")
@@ -170,6 +174,21 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         else:
             compose = lambda vs: pack_pair(show(vs[0].image), show(vs[1].image), pack)  # noqa: E731
         specs.append((f"_{pack}", compose, pack))
+    elif pack == "anaglyph":
+        if n != 2:
+            raise S2VError(f"--pack anaglyph needs exactly two view positions, got {n}")
+        compose = lambda vs: anaglyph(show(vs[0].image), show(vs[1].image))  # noqa: E731
+        specs.append(("_anaglyph", compose, "red-cyan anaglyph (Dubois)"))
+    elif pack == "quilt" and (qspec := _display_quilt(cfg, info, n)) is not None:
+        render_size = qspec.render_size
+        specs.append(
+            (
+                qspec.suffix,
+                lambda vs: compose_quilt([v.image for v in vs], qspec),
+                f"quilt {qspec.cols}x{qspec.rows} at {qspec.width}x{qspec.height}, views {render_size[0]}x"
+                f"{render_size[1]} ({qspec.fit})",
+            )
+        )
     elif pack == "quilt":
         cols, rows = cfg.output.quilt_grid or default_quilt_grid(n)
         if cols * rows < n:
@@ -216,7 +235,8 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
                 f"-o {out}: this run writes {what}; give "
                 f"{'a folder' if len(specs) != 1 or kind == 'sequence' else 'a matching file name'}"
             )
-        streams.append(Stream(out, kind, specs[0][1], specs[0][2]))
+        codec = _codec_for(kind, render_size, specs[0][1])
+        streams.append(Stream(out, kind, specs[0][1], specs[0][2], codec))
         folder, exr_name = out.parent, out.stem
     else:
         if out is not None:
@@ -227,7 +247,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         exr_name = stem
         for suffix, compose, label in specs:
             path = folder / (f"{base}{suffix}" if kind == "sequence" else f"{base}{suffix}{ext}")
-            streams.append(Stream(path, kind, compose, label))
+            streams.append(Stream(path, kind, compose, label, _codec_for(kind, render_size, compose)))
     # --preview: "preview/" inside an output folder; beside a single output file (or next to the
     # input) a folder of its own, "<name>_preview/".
     preview_dir = None
@@ -247,7 +267,28 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         image_dtype=dtype,
         frame_names=tuple(info.frame_names) if info.frame_names and not is_video else None,
         preview_dir=preview_dir,
+        render_size=render_size,
     )
+
+
+def _display_quilt(cfg: PipelineConfig, info: SourceInfo, n: int):
+    """The display quilt of ``--quilt`` / ``--quilt-size`` (``None``: the full-size legacy quilt)."""
+    o = cfg.output
+    if o.quilt is None and o.quilt_size is None:
+        return None
+    half = info.layout if info.layout is not None and info.layout.half else None
+    sw = info.eye_width * (2 if half is not None and half.horizontal else 1)  # displayed size
+    sh = info.eye_height * (2 if half is not None and not half.horizontal else 1)
+    return quilt_spec(n, (sw, sh), o.quilt, o.quilt_grid, o.quilt_size, o.quilt_fit)
+
+
+def _codec_for(kind: str, render_size, compose) -> str | None:
+    """Display quilt videos get the encoder that can carry their size (:func:`quilt_codec`)."""
+    if kind != "video" or render_size is None:
+        return None
+    w, h = render_size
+    q = compose([View(np.zeros((h, w, 3), np.float32), np.zeros((h, w), bool), 0.0)])
+    return quilt_codec(q.shape[1], q.shape[0])
 
 
 def _unsqueeze(img: np.ndarray, layout: Layout | None) -> np.ndarray:
@@ -285,7 +326,8 @@ class _VideoSink:
     ):
         self.stream = stream
         self.video = SegmentedVideo(
-            stream.path, info, frame_size, cfg.resume.segment_frames, fingerprint, cfg.resume.resume
+            stream.path, info, frame_size, cfg.resume.segment_frames, fingerprint, cfg.resume.resume,
+            codec=stream.codec,
         )
 
     def __enter__(self):
@@ -580,7 +622,10 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
                 if skip:  # estimated only to warm the temporal filter up
                     done += 1
                     continue
-                views = synthesize_views(pair, disp, positions, cfg.synthesis) if positions else []
+                vpair, vdisp = (pair, disp) if plan.render_size is None else resize_for_views(
+                    pair, disp, plan.render_size
+                )
+                views = synthesize_views(vpair, vdisp, positions, cfg.synthesis) if positions else []
                 t3 = time.perf_counter()
                 seconds["synthesis"] += t3 - t2
                 for sink in sinks:

@@ -106,8 +106,10 @@ class SegmentedVideo:
         segment_frames: int,
         fingerprint: str,
         resume: bool,
+        codec: str | None = None,
     ) -> None:
         self.path, self.info, self.size, self.n = Path(path), info, frame_size, segment_frames
+        self.codec = codec  # None: the container's default (see VideoWriter)
         self.fps = info.output_fps or Fraction(24)
         self.dir = parts_dir(self.path)
         self.fingerprint = fingerprint
@@ -165,7 +167,9 @@ class SegmentedVideo:
         if k != self._k:
             self._close_segment()
             self._k, self._first = k, p
-            self._writer = VideoWriter(self.dir / f"seg_{k:05d}{self.path.suffix}", self.fps, *self.size)
+            self._writer = VideoWriter(
+                self.dir / f"seg_{k:05d}{self.path.suffix}", self.fps, *self.size, codec=self.codec
+            )
         self._writer.write(img)
 
     def _close_segment(self) -> None:

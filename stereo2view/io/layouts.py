@@ -31,6 +31,8 @@ __all__ = [
     "pack_pair",
     "quilt",
     "default_quilt_grid",
+    "anaglyph",
+    "ANAGLYPH_MATRICES",
     "detect_layout",
     "layout_from_tags",
     "layout_from_metadata",
@@ -121,12 +123,58 @@ def _resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out
 
 
+#: Red-cyan anaglyph matrices: output RGB = M @ (L_r, L_g, L_b, R_r, R_g, R_b), applied to the
+#: stored (gamma-encoded) values as ffmpeg's ``stereo3d`` does. ``dubois``: Eric Dubois'
+#: least-squares red-cyan matrices (ffmpeg ``arcd``); ``color``: left red, right green+blue
+#: (``arcc``); ``half``: left luma in red (``arch``); ``gray``: luma of both (``arcg``).
+ANAGLYPH_MATRICES: dict[str, np.ndarray] = {
+    "dubois": np.array(
+        [
+            [29891, 32800, 11559, -2849, -5763, -102],
+            [-2627, -2479, -1033, 24804, 48080, -1209],
+            [-997, -1350, -358, -4729, -7403, 80373],
+        ],
+        np.float32,
+    )
+    / np.float32(65536),
+    "color": np.array([[1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]], np.float32),
+    "half": np.array(
+        [[0.299, 0.587, 0.114, 0, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]], np.float32
+    ),
+    "gray": np.array(
+        [[0.299, 0.587, 0.114, 0, 0, 0], [0, 0, 0, 0.299, 0.587, 0.114], [0, 0, 0, 0.299, 0.587, 0.114]],
+        np.float32,
+    ),
+}
+
+
+def anaglyph(left: np.ndarray, right: np.ndarray, method: str = "dubois") -> np.ndarray:
+    """Red-cyan anaglyph of two ``(H, W, 3)`` RGB views (left eye behind the red filter).
+
+    Values in the stored scale (``[0, 1]`` floats or integers); the result has the input's dtype
+    and is clipped to ``[0, 1]`` (floats) or the integer range. ``method``: a key of
+    :data:`ANAGLYPH_MATRICES`.
+    """
+    if method not in ANAGLYPH_MATRICES:
+        raise ValueError(f"unknown anaglyph method {method!r}; choose one of {', '.join(ANAGLYPH_MATRICES)}")
+    if left.shape != right.shape or left.ndim != 3 or left.shape[2] != 3:
+        raise ValueError(f"anaglyph needs two (H, W, 3) views of one shape, got {left.shape}, {right.shape}")
+    m = ANAGLYPH_MATRICES[method]
+    out = cv2.transform(np.ascontiguousarray(left, np.float32), m[:, :3])  # (H, W, 3)
+    out += cv2.transform(np.ascontiguousarray(right, np.float32), m[:, 3:])
+    if np.issubdtype(left.dtype, np.integer):
+        hi = np.iinfo(left.dtype).max
+        return np.clip(np.rint(out), 0, hi).astype(left.dtype)
+    return np.clip(out, 0.0, 1.0).astype(left.dtype, copy=False)
+
+
 def default_quilt_grid(n: int) -> tuple[int, int]:
-    """``(cols, rows)`` for ``n`` views: the Looking Glass presets 45 -> 5x9 and 48 -> 6x8,
-    otherwise the most square grid with ``cols >= rows`` and ``cols * rows >= n``."""
+    """``(cols, rows)`` for ``n`` views: the Looking Glass grids 45 -> 5x9 (16"/32" gen-2
+    portrait) and 48 -> 8x6 (Portrait), otherwise the most square grid with ``cols >= rows`` and
+    ``cols * rows >= n``."""
     if n < 1:
         raise InputError(f"a quilt needs at least one view, got {n}")
-    presets = {45: (5, 9), 48: (6, 8)}
+    presets = {45: (5, 9), 48: (8, 6)}
     if n in presets:
         return presets[n]
     cols = math.ceil(math.sqrt(n))

@@ -27,6 +27,9 @@ from .warp import PreparedWarp, prepare_warp, warp_prepared
 
 logger = logging.getLogger(__name__)
 
+#: Synthesis implementations (see :attr:`SynthesisConfig.engine`).
+ENGINES = ("compiled", "numpy")
+
 __all__ = [
     "SynthesisConfig",
     "source_weights",
@@ -52,6 +55,12 @@ class SynthesisConfig:
     * ``confidence_floor``: the disparity confidence scales the source weight, floored at this
       value (1 = ignore the confidence), so where both views see a surface the better-estimated
       one dominates. Off by default: neutral on the dev set (GT and sgbm disparities).
+    * ``extrap_trim``: for views outside ``[0, 1]``, this many px of background beside each
+      disocclusion (mixed foreground/background colour at the depth edge) are dropped before the
+      hole is filled, so the fill does not copy the mixed colour (0 = off: on the dev scenes 2 px
+      cost 0.12 dB (GT) and 0.08 dB (sgbm) at -0.25 / 1.25, see docs/gallery.md).
+    * ``engine``: ``"compiled"`` (numba scanline kernels, :mod:`.kernels`) or ``"numpy"`` (the
+      reference implementation in :mod:`.warp`, :mod:`.blend`, :mod:`.holes`).
     """
 
     edge_tol: float = 1.0
@@ -62,10 +71,16 @@ class SynthesisConfig:
     hole_fill: str = "background"
     hole_blend: int = 2
     confidence_floor: float = 1.0
+    extrap_trim: int = 0
+    engine: str = "compiled"
 
     def __post_init__(self) -> None:
         if self.edge_tol < 0 or self.z_tol < 0 or self.agree_tol < 0:
             raise S2VError("synthesis tolerances must be >= 0")
+        if self.engine not in ENGINES:
+            raise S2VError(f"unknown synthesis engine {self.engine!r}; choose one of {', '.join(ENGINES)}")
+        if self.extrap_trim < 0:
+            raise S2VError(f"synthesis extrap_trim must be >= 0, got {self.extrap_trim}")
         if self.edge_dilate < 0 or self.hole_blend < 0:
             raise S2VError("synthesis edge_dilate and hole_blend must be >= 0")
         if not 0 < self.confidence_floor <= 1:
@@ -134,18 +149,66 @@ def synthesize_view(
 
 @dataclass(frozen=True)
 class _FrameSources:
-    """Per-frame, position-independent warp preparation of both views."""
+    """Per-frame, position-independent preparation of both views (shared by every view)."""
 
-    left: PreparedWarp
-    right: PreparedWarp
+    left: PreparedWarp | None = None
+    right: PreparedWarp | None = None
+    arrays: tuple[np.ndarray, ...] = ()  # compiled engine: (left, dl, wl, right, dr, wr), contiguous
+
+
+def _c32(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float32)
 
 
 def _prepare(pair: StereoPair, disp: Disparity, cfg: SynthesisConfig) -> _FrameSources:
-    left = prepare_warp(pair.left, disp.left, source_weights(disp.left, disp.confidence, cfg), cfg.edge_tol)
-    right = prepare_warp(
-        pair.right, disp.right, source_weights(disp.right, disp.confidence_right, cfg), cfg.edge_tol
-    )
+    wl = source_weights(disp.left, disp.confidence, cfg)
+    wr = source_weights(disp.right, disp.confidence_right, cfg)
+    if cfg.engine == "compiled":
+        arrays = (pair.left, disp.left, wl, pair.right, disp.right, wr)
+        return _FrameSources(arrays=tuple(_c32(a) for a in arrays))
+    left = prepare_warp(pair.left, disp.left, wl, cfg.edge_tol)
+    right = prepare_warp(pair.right, disp.right, wr, cfg.edge_tol)
     return _FrameSources(left, right)
+
+
+def _render_compiled(
+    src: _FrameSources, position: float, cfg: SynthesisConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """One view with the compiled kernel: ``(image, holes)`` (``"inpaint"`` holes refilled here)."""
+    from .kernels import render_view_kernel
+
+    left = src.arrays[0]
+    h, w = left.shape[:2]
+    image = np.empty((h, w, 3), np.float32)
+    state = np.empty((h, w), np.uint8)
+    depth = np.empty((h, w), np.float32)
+    trim = cfg.extrap_trim if not 0.0 <= position <= 1.0 else 0
+    render_view_kernel(
+        *src.arrays,
+        np.float32(position),
+        np.float32(cfg.edge_tol),
+        np.float32(cfg.z_tol),
+        np.float32(cfg.agree_tol),
+        int(cfg.hole_blend),
+        int(trim),
+        image,
+        state,
+        depth,
+    )
+    holes = state == 1
+    empty = holes.all(axis=1)
+    if empty.any():  # rows no source saw: the nearest row that has pixels (as fill_holes does)
+        good = np.flatnonzero(~empty)
+        if good.size == 0:
+            logger.warning("view has no visible pixel; filling with black")
+            image[:] = 0.0
+        else:
+            rows = np.flatnonzero(empty)
+            pick = good[np.abs(good[None, :] - rows[:, None]).argmin(axis=1)]
+            image[rows] = image[pick]
+    if cfg.hole_fill == "inpaint" and holes.any():
+        image = fill_holes(image, state > 0, depth, "inpaint", cfg.hole_blend)
+    return image, holes
 
 
 def _render(pair: StereoPair, src: _FrameSources | None, position: float, cfg: SynthesisConfig) -> View:
@@ -153,10 +216,13 @@ def _render(pair: StereoPair, src: _FrameSources | None, position: float, cfg: S
         image = pair.left if position == 0.0 else pair.right
         return View(image=image.copy(), holes=np.zeros(image.shape[:2], bool), position=position)
     assert src is not None
-    wl = warp_prepared(src.left, position, cfg.z_tol)
-    wr = warp_prepared(src.right, position - 1.0, cfg.z_tol)
-    image, holes, depth = blend_warps(wl, wr, position, cfg.agree_tol)
-    image = fill_holes(image, holes, depth, cfg.hole_fill, cfg.hole_blend)
+    if cfg.engine == "compiled":
+        image, holes = _render_compiled(src, position, cfg)
+    else:
+        wl = warp_prepared(src.left, position, cfg.z_tol)
+        wr = warp_prepared(src.right, position - 1.0, cfg.z_tol)
+        image, holes, depth = blend_warps(wl, wr, position, cfg.agree_tol)
+        image = fill_holes(image, holes, depth, cfg.hole_fill, cfg.hole_blend)
     logger.debug("view %.3f: %.2f%% holes filled", position, 100.0 * holes.mean())
     return View(image=image, holes=holes, position=position)
 

@@ -268,3 +268,40 @@ def test_auto_pack_with_two_views_follows_the_input_layout(cli, media, tmp_path,
     (out,) = (tmp_path / "out").iterdir()
     assert out.name == f"{src.stem}_s2v_{layout}{src.suffix}"
     assert probe(out)["size"] == probe(src)["size"]
+
+
+def test_display_quilt_renders_tiles_at_the_display_size(cli, media, tmp_path):
+    """--quilt portrait: an 8x6 quilt at 3360x3360 named with the display's aspect (0.75); the
+    H.264 file decodes back whole, and the views fill 420-px-wide tiles (pad: bars above/below)."""
+    r = cli(media["sbs_video"], *RANGE, "--views", "48", "--quilt", "portrait", "-o", tmp_path, "-q")
+    assert r.rc == 0, r.stderr
+    out = tmp_path / "scene_SBS_s2v_qs8x6a0.75.mp4"
+    info = probe(out)
+    assert info["size"] == (3360, 3360) and info["frames"] == N_FRAMES
+    with av.open(str(out)) as c:
+        assert c.streams.video[0].codec_context.name == "h264"
+        img = next(c.decode(video=0)).to_ndarray(format="rgb24")
+    tile = img[-560:, :420].astype(float)  # view 0, bottom-left
+    rows_lit = np.flatnonzero(tile.mean(axis=(1, 2)) > 2)
+    content_h = round(560 * 0.75 / (W / H))  # pad: the input's aspect inside a 0.75 tile
+    assert abs(len(rows_lit) - content_h) <= 4
+    assert tile[:, :, :].mean(axis=(0, 2))[[5, 210, 414]].min() > 2  # full width used
+
+
+def test_quilt_size_beyond_every_codec_is_a_clear_error(cli, media, tmp_path):
+    r = cli(
+        media["sbs_video"], *RANGE, "--views", "4", "--quilt-grid", "2x2", "--quilt-size", "17000x1000",
+        "-o", tmp_path, "-q",
+    )
+    assert r.rc != 0 and "exceeds what H.264/HEVC can carry" in r.stderr
+
+
+def test_anaglyph_pack_of_any_two_positions(cli, media, tmp_path):
+    r = cli(
+        media["sbs_video"], *RANGE, "--positions", "-0.25", "1.25", "--pack", "anaglyph", "-o", tmp_path, "-q"
+    )
+    assert r.rc == 0, r.stderr
+    out = tmp_path / "scene_SBS_s2v_anaglyph.mp4"
+    assert probe(out)["size"] == (W, H) and probe(out)["frames"] == N_FRAMES
+    r = cli(media["sbs_video"], *RANGE, "--views", "3", "--pack", "anaglyph", "-o", tmp_path, "-q")
+    assert r.rc != 0 and "exactly two" in r.stderr

@@ -91,7 +91,7 @@ def test_quilt_partial_and_errors():
 
 
 @pytest.mark.parametrize(
-    ("n", "grid"), [(45, (5, 9)), (48, (6, 8)), (1, (1, 1)), (2, (2, 1)), (9, (3, 3)), (10, (4, 3))]
+    ("n", "grid"), [(45, (5, 9)), (48, (8, 6)), (1, (1, 1)), (2, (2, 1)), (9, (3, 3)), (10, (4, 3))]
 )
 def test_default_quilt_grid(n, grid):
     cols, rows = default_quilt_grid(n)
@@ -176,3 +176,24 @@ def test_detect_layout_precedence():
     assert detect_layout("a.mkv", 1920, 1080, md) == (Layout.TAB, False)  # metadata beats aspect
     assert detect_layout("a.mkv", 1920, 1080, None) == (Layout.HSBS, False)  # aspect
     assert detect_layout("robot.jps", 3840, 1440, None) == (Layout.SBS, True)  # JPS: right eye first
+
+
+def test_anaglyph_dubois_matches_the_published_matrix():
+    """Dubois red-cyan (ffmpeg stereo3d arcd): hand-computed pixels; clipping; dtype kept."""
+    from stereo2view.io.layouts import anaglyph
+
+    left = np.zeros((1, 3, 3), np.float32)
+    right = np.zeros((1, 3, 3), np.float32)
+    left[0, 0] = (1, 0, 0)  # pure red in the left eye only
+    right[0, 1] = (0, 0, 1)  # pure blue in the right eye only
+    left[0, 2] = right[0, 2] = (1, 1, 1)  # white in both: clipped into [0, 1]
+    out = anaglyph(left, right)
+    np.testing.assert_allclose(out[0, 0], np.array([29891, 0, 0]) / 65536, atol=1e-6)  # G, B < 0 -> 0
+    np.testing.assert_allclose(out[0, 1], np.array([0, 0, 80373 / 65536]).clip(0, 1), atol=1e-6)
+    r = (29891 + 32800 + 11559 - 2849 - 5763 - 102) / 65536
+    g = (-2627 - 2479 - 1033 + 24804 + 48080 - 1209) / 65536
+    np.testing.assert_allclose(out[0, 2], [min(r, 1), min(g, 1), 1.0], atol=1e-6)
+    u8 = anaglyph((left * 255).astype(np.uint8), (right * 255).astype(np.uint8))
+    assert u8.dtype == np.uint8 and u8[0, 0, 0] == round(255 * 29891 / 65536)
+    with pytest.raises(ValueError):
+        anaglyph(left, right, "nope")
