@@ -82,8 +82,7 @@ def main() -> None:
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, vw)
 
         def complete():
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                return net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False)
+            return net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=True)
 
         t_comp = _best(complete, a.repeat)
         with FlopCounterMode(display=False) as fc_feat:

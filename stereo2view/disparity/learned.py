@@ -146,6 +146,7 @@ class LearnedBackend:
         self.bf16 = bf16
         if bf16 and self.device.type == "cpu":
             self.net.stage1.freeze_for_inference()
+            self.net.completion.freeze_for_inference()
         self.max_pixels, self.overlap = max_pixels, overlap
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
@@ -164,8 +165,8 @@ class LearnedBackend:
             fr = s1._extract_fused(rt) if fused else s1.extract(rt)
         fl, fr = fl.float(), fr.float()
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
+            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused)
         d_l = out.left.full.float()[0, :h, :w]
         # Mirrored back; the padding then sits on the right again, so the real columns come first.
         d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]

@@ -131,3 +131,20 @@ def test_row_strips_cover_with_overlap(h, rows, overlap):
     assert (wsum > 0.4).all()
     for (_, a1), (b0, _) in zip(strips, strips[1:], strict=False):
         assert a1 - b0 >= overlap
+
+
+def test_fused_bf16_inference_copy_matches_float():
+    torch.manual_seed(0)
+    net = CompletionNet().eval()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+        for m in net.modules():  # non-trivial batch-norm statistics to fold
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.2, 0.2)
+                m.running_var.uniform_(0.5, 2.0)
+        net.freeze_for_inference()
+        ref = net(_inputs(seed=4)).full
+        fast = net(_inputs(seed=4), fused=True).full
+    assert fast.dtype == torch.float32
+    assert (fast - ref).abs().mean() < 0.05 * ref.abs().mean()

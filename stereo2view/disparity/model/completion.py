@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .features import ResBlock, conv_bn
+from .features import ResBlock, conv_bn, fused_bf16_copy
 
 SCALE = 4  # input px per feature px (stage 1)
 MIN_SPREAD = 2.0  # feature px: the normalising spread of a near-flat scene
@@ -149,7 +149,32 @@ class CompletionNet(nn.Module):
     def divisor(self) -> int:
         return 32  # the coarsest level is 1/32 of the input
 
-    def forward(self, inp: CompletionInputs, with_scales: bool = False) -> CompletionOutputs:
+    def freeze_for_inference(self) -> None:
+        """Build the bf16, channels-last, batch-norm-folded copy that ``forward(fused=True)`` runs;
+        call again after changing the weights."""
+        self._fast = fused_bf16_copy(self)
+
+    def _body(self, x: torch.Tensor, img: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The learned layers: residuals at 1/32 .. 1/2 and the convex weights, all float32."""
+        dt = self.head32.weight.dtype
+        if dt != x.dtype:  # the fused copy: bf16 channels-last in, float32 out
+            x = x.to(dt).contiguous(memory_format=torch.channels_last)
+            img = img.to(dt).contiguous(memory_format=torch.channels_last)
+        e4 = self.enc4(x)
+        e8 = self.enc8(e4)
+        e16 = self.enc16(e8)
+        e32 = self.enc32(e16)
+        r32 = self.head32(e32)
+        x16, r16 = self.dec16(e32, e16)
+        x8, r8 = self.dec8(x16, e8)
+        x4, r4 = self.dec4(x8, e4)
+        x2, r2 = self.dec2(x4, self.img2(img))
+        return tuple(t.float() for t in (r32, r16, r8, r4, r2, self.upmask(x2)))
+
+    def forward(
+        self, inp: CompletionInputs, with_scales: bool = False, fused: bool = False
+    ) -> CompletionOutputs:
+        """Completed maps of ``inp``; ``fused`` runs the copy from :meth:`freeze_for_inference`."""
         d_init, mask = inp.d_init, inp.mask
         b, h, w = d_init.shape
         if inp.image.shape[-2:] != (SCALE * h, SCALE * w):
@@ -175,18 +200,10 @@ class CompletionNet(nn.Module):
             ],
             1,
         )  # (B, feat_dim + 8, h, w)
-        e4 = self.enc4(x)
-        e8 = self.enc8(e4)
-        e16 = self.enc16(e8)
-        e32 = self.enc32(e16)
-        r32 = self.head32(e32)
-        x16, r16 = self.dec16(e32, e16)
-        x8, r8 = self.dec8(x16, e8)
-        x4, r4 = self.dec4(x8, e4)
-        x2, r2 = self.dec2(x4, self.img2(img))
+        r32, r16, r8, r4, r2, upw = (self._fast if fused else self)._body(x, img)
         base2 = _up2(base4)
         out2 = base2 + r2  # (B, 1, 2h, 2w), normalised
-        full = convex_upsample2(out2, self.upmask(x2))  # (B, 1, 4h, 4w), normalised
+        full = convex_upsample2(out2, upw)  # (B, 1, 4h, 4w), normalised
 
         def to_px(xn: torch.Tensor) -> torch.Tensor:  # (B, 1, h_s, w_s) normalised -> (B, h_s, w_s) px
             return (xn[:, 0] * s + c) * SCALE

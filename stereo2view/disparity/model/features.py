@@ -30,6 +30,22 @@ def conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, act: bool = True) 
     return nn.Sequential(*layers)
 
 
+def fused_bf16_copy(module: nn.Module) -> nn.Module:
+    """An eval-mode copy of ``module`` with every ``Sequential(Conv2d, BatchNorm2d, ...)`` folded
+    into one convolution, in bfloat16 and channels-last (fast oneDNN kernels on AMX/AVX-512 CPUs)."""
+    import copy
+
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    fast = copy.deepcopy(module).eval()
+    for mod in fast.modules():
+        if (isinstance(mod, nn.Sequential) and len(mod) >= 2 and isinstance(mod[0], nn.Conv2d)
+                and isinstance(mod[1], nn.BatchNorm2d)):
+            mod[0] = fuse_conv_bn_eval(mod[0], mod[1])
+            mod[1] = nn.Identity()
+    return fast.to(dtype=torch.bfloat16, memory_format=torch.channels_last)
+
+
 class ResBlock(nn.Module):
     def __init__(self, c: int) -> None:
         super().__init__()

@@ -77,7 +77,10 @@ class FullNet(nn.Module):
         reg_l: Regression,
         reg_r: Regression,
         with_scales: bool,
+        fused: bool = False,
     ) -> FullOutputs:
+        """Completion of both views from stage-1 features and regressions (feature scale);
+        ``fused`` runs the completion's bf16 inference copy."""
         ml, mr = semi_dense_masks(reg_l, reg_r, self.tau)
         b = left.shape[0]
         inp = CompletionInputs(
@@ -87,7 +90,7 @@ class FullNet(nn.Module):
             features=torch.cat([fl, fr.flip(-1)]).detach(),
             image=torch.cat([left, right.flip(-1)]),
         )
-        out = self.completion(inp, with_scales=with_scales)
+        out = self.completion(inp, with_scales=with_scales, fused=fused)
         split = CompletionOutputs(out.full[:b], [s[:b] for s in out.scales])
         split_r = CompletionOutputs(out.full[b:], [s[b:] for s in out.scales])
         return FullOutputs(reg_l, reg_r, ml, mr, split, split_r)

@@ -15,7 +15,6 @@ in column blocks) and never kept: memory is flat in image height and bounded per
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 
@@ -23,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .features import FEATURE_NETS
+from .features import FEATURE_NETS, fused_bf16_copy
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -148,15 +147,7 @@ class SemiDenseNet(nn.Module):
 
         Used by :meth:`infer` with ``fused=True``; call again after changing the weights.
         """
-        from torch.nn.utils.fusion import fuse_conv_bn_eval
-
-        fast = copy.deepcopy(self.features).eval()
-        for mod in fast.modules():
-            if isinstance(mod, nn.Sequential) and len(mod) >= 2 and isinstance(mod[0], nn.Conv2d) \
-                    and isinstance(mod[1], nn.BatchNorm2d):
-                mod[0] = fuse_conv_bn_eval(mod[0], mod[1])
-                mod[1] = nn.Identity()
-        self._fast = fast.to(dtype=torch.bfloat16, memory_format=torch.channels_last)
+        self._fast = fused_bf16_copy(self.features)
 
     def _extract_fused(self, img: torch.Tensor) -> torch.Tensor:
         x = ((img - self.mean) / self.std).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
