@@ -26,6 +26,7 @@ def main() -> None:
     ap.add_argument("--datasets", nargs="+", default=list(DEFAULT_SETS))
     ap.add_argument("--sgbm", action="store_true", help="score sgbm in the same run")
     ap.add_argument("--protocols", nargs="+", default=["plain"])
+    ap.add_argument("--upsampling", choices=("convex", "bilinear"), default="convex")
     args = ap.parse_args()
     import torch
 
@@ -36,7 +37,9 @@ def main() -> None:
         args.datasets,
         names,
         args.protocols,
-        backend_kwargs={"learned": {"weights": str(args.checkpoint), "device": "cpu"}},
+        backend_kwargs={
+            "learned": {"weights": str(args.checkpoint), "device": "cpu", "upsampling": args.upsampling}
+        },
     )
     rows = {}
     for dname, d in res["datasets"].items():
@@ -45,7 +48,12 @@ def main() -> None:
                 m = d["mean"][b][proto]["dense"]["all"]
                 rows[f"{dname}/{b}/{proto}"] = {"bad2": round(m["bad2"], 3), "epe": round(m["epe"], 3)}
                 print(f"{dname:18s} {b:8s} {proto:6s} bad2 {m['bad2']:6.2f}  epe {m['epe']:6.3f}")
-    line = {"step": step, "seconds": round(time.time() - t, 1), "results": rows}
+    line = {
+        "step": step,
+        "upsampling": args.upsampling,
+        "seconds": round(time.time() - t, 1),
+        "results": rows,
+    }
     with (args.checkpoint.parent / "dev_transfer.jsonl").open("a") as fh:
         fh.write(json.dumps(line) + "\n")
 

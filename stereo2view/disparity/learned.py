@@ -121,14 +121,16 @@ def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]
 class LearnedBackend:
     """Semi-dense stage + completion/refinement (``FullNet``) over any signed range at run time.
 
-    ``device``: ``cpu``, ``cuda`` or ``auto``. Frames above ``max_pixels`` run in full-width row
-    strips with ``overlap`` shared rows (linear blend), so memory stays bounded at 4K.
+    ``device``: ``cpu``, ``cuda`` or ``auto``. ``upsampling``: ``convex`` (learned, the default) or
+    ``bilinear`` (to measure what the learned refinement is worth). Frames above ``max_pixels``
+    run in full-width row strips with ``overlap`` shared rows (linear blend), so memory stays
+    bounded at 4K.
     """
 
     name = "learned"
 
     def __init__(self, weights: str = "learned_v1", device: str = "auto", max_pixels: int = 2_400_000,
-                 overlap: int = 96, bf16: bool = True) -> None:
+                 overlap: int = 96, bf16: bool = True, upsampling: str = "convex") -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = ck["model"], {"arch": ck.get("arch"), "config": ck["config"],
@@ -148,6 +150,9 @@ class LearnedBackend:
             self.net.stage1.freeze_for_inference()
             self.net.completion.freeze_for_inference()
         self.max_pixels, self.overlap = max_pixels, overlap
+        if upsampling not in ("convex", "bilinear"):
+            raise ValueError(f"upsampling must be 'convex' or 'bilinear', got {upsampling!r}")
+        self.net.completion.upsampling = upsampling
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
     @torch.inference_mode()
