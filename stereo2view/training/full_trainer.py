@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -59,6 +61,8 @@ class FullTrainConfig:
     bf16: bool = True
     min_layers: int = 1
     max_layers: int = 8
+    photo_prob: float = 0.85  # real footage is photo-textured: procedural patterns are the minority
+    plain_bg_prob: float = 0.1
     lr_half_every: int = 0  # steps; 0 = constant learning rates
 
 
@@ -161,7 +165,12 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         log.info("resumed from %s at step %d (%.2f h trained)", ckpt_path, step, wall / 3600)
     files = texture_files(cfg.textures)
     scene_cfg = SceneConfig(
-        height=cfg.height, width=cfg.width, min_layers=cfg.min_layers, max_layers=cfg.max_layers
+        height=cfg.height,
+        width=cfg.width,
+        min_layers=cfg.min_layers,
+        max_layers=cfg.max_layers,
+        photo_prob=cfg.photo_prob,
+        plain_bg_prob=cfg.plain_bg_prob,
     )
     val_pool = TexturePool(files=files)
     val_batches = [
@@ -202,6 +211,11 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         )
         tmp.replace(ckpt_path)
 
+    def on_term(signum, frame):  # SIGTERM (kill, a batch scheduler) ends the run like Ctrl-C: saved
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_term)
     net.train()
     t_start = time.time()
     t_last = t_start
@@ -241,6 +255,8 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
                     {"step": step, "wall_s": round(wall, 1), **{k: round(x, 5) for k, x in v.items()}},
                 )
                 log.info("step %d val %s", step, v)
+    except KeyboardInterrupt:
+        log.info("interrupted at step %d; checkpoint saved", step)
     finally:
         save()
         del it

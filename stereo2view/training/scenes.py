@@ -40,6 +40,7 @@ class SceneConfig:
     min_layers: int = 2
     max_layers: int = 14
     photo_prob: float = 0.7  # chance a layer takes a photo crop instead of a procedural texture
+    plain_bg_prob: float = 0.2  # chance the background is procedural (often flat) whatever photo_prob
     max_slant: float = 0.25  # |dd/dx| bound (keeps the right-view mapping invertible)
 
 
@@ -145,7 +146,7 @@ def render_scene(rng: np.random.Generator, drange: tuple[float, float], pool: Te
         yy = np.arange(by0, by1, dtype=np.float32)[:, None]
         d_c = np.clip(_disparity_field(rng, xx, yy, centre, (h, w), all_levels[i], spreads[i], cfg.max_slant),
                       lo, hi)
-        plain_bg = i == 0 and rng.random() < 0.2  # sometimes a procedural (often flat) background
+        plain_bg = i == 0 and rng.random() < cfg.plain_bg_prob  # a procedural (often flat) background
         tex = _texture(rng, None if plain_bg else pool, by1 - by0, bx1 - bx0, cfg.photo_prob)
         dmin_c, dmax_c = float(d_c.min()), float(d_c.max())
         for view in ("left", "right"):
