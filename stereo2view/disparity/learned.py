@@ -19,7 +19,7 @@ import torch.nn.functional as F
 from ..errors import S2VError
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
-from .model.semidense import SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
+from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
 from .postprocess import fill_from_background
 from .weights import load_weights
 
@@ -34,8 +34,10 @@ def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
     return F.pad(t, (0, pw, 0, ph), mode="replicate") if ph or pw else t
 
 
-@register_backend("semidense", "learned semi-dense stage: features + correlation, LR-checked, "
-                               "filled from the background side")
+@register_backend(
+    "semidense",
+    "learned semi-dense stage: features + correlation, LR-checked, filled from the background side",
+)
 class SemiDenseBackend:
     """Stage-1 model over any signed range ``[dmin, dmax]`` given at run time.
 
@@ -45,8 +47,9 @@ class SemiDenseBackend:
 
     name = "semidense"
 
-    def __init__(self, weights: str = "semidense_v1", tau: float = 0.3, lr_tol: float = 1.0,
-                 bf16: bool = True) -> None:
+    def __init__(
+        self, weights: str = "semidense_v1", tau: float = 0.3, lr_tol: float = 1.0, bf16: bool = True
+    ) -> None:
         if not 0.0 <= tau < 1.0:
             raise ValueError(f"tau must be in [0, 1), got {tau}")
         state, card = load_weights(weights)
@@ -66,8 +69,9 @@ class SemiDenseBackend:
         div = self.net.divisor
         left, right = _to_tensor(pair.left, div), _to_tensor(pair.right, div)
         kmin, kmax = candidate_range(drange.dmin, drange.dmax)
-        reg_l, reg_r = self.net.infer(left, right, kmin, kmax, valid_width=math.ceil(w / 4),
-                                      bf16=self.bf16, fused=self.bf16)
+        reg_l, reg_r = self.net.infer(
+            left, right, kmin, kmax, valid_width=math.ceil(w / 4), bf16=self.bf16, fused=self.bf16
+        )
         with torch.inference_mode():
             dl, rl = upsample_to_input(reg_l, h, w)
             dr, rr = upsample_to_input(reg_r, h, w)
@@ -116,8 +120,10 @@ def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]
     return [(y, y + max_rows) for y in starts]
 
 
-@register_backend("learned", "the full learned model: semi-dense stage, then completion and refinement "
-                             "(dense maps of both views)")
+@register_backend(
+    "learned",
+    "the full learned model: semi-dense stage, then completion and refinement (dense maps of both views)",
+)
 class LearnedBackend:
     """Semi-dense stage + completion/refinement (``FullNet``) over any signed range at run time.
 
@@ -129,12 +135,21 @@ class LearnedBackend:
 
     name = "learned"
 
-    def __init__(self, weights: str = "learned_v1", device: str = "auto", max_pixels: int = 2_400_000,
-                 overlap: int = 96, bf16: bool = True, upsampling: str = "convex") -> None:
+    def __init__(
+        self,
+        weights: str = "learned_v1",
+        device: str = "auto",
+        max_pixels: int = 2_400_000,
+        overlap: int = 96,
+        bf16: bool = True,
+        upsampling: str = "convex",
+    ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
-            state, card = ck["model"], {"arch": ck.get("arch"), "config": ck["config"],
-                                        "sha256": f"step{ck['step']:07d}"}
+            state, card = (
+                ck["model"],
+                {"arch": ck.get("arch"), "config": ck["config"], "sha256": f"step{ck['step']:07d}"},
+            )
         else:
             state, card = load_weights(weights)
         if card.get("arch") != "FullNet":
@@ -226,3 +241,55 @@ def _strip_weights(y0: int, y1: int, height: int, overlap: int) -> np.ndarray:
     if y1 < height:
         wgt[-overlap:] = np.minimum(wgt[-overlap:], ramp[::-1])
     return wgt
+
+
+@register_backend(
+    "sgbm-complete",
+    "sgbm's left-right-checked map completed and refined by the learned "
+    "completion network (stage-1 features as image context)",
+)
+class SgbmCompletedBackend(LearnedBackend):
+    """The completion network's input contract is "any semi-dense map + mask + confidence +
+    image": here the semi-dense map, mask and confidence come from sgbm, sampled at the feature
+    pixels' centres (input ``4j + 2``), and the stage-1 features only serve as image context."""
+
+    name = "sgbm-complete"
+
+    def __init__(self, weights: str = "learned_v1", device: str = "auto", **kwargs) -> None:
+        from .sgbm import SGBMBackend
+
+        super().__init__(weights, device, **kwargs)
+        self.sgbm = SGBMBackend()
+        self.version = f"{self.version}+{self.sgbm.version}"
+
+    @torch.inference_mode()
+    def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
+        h, w = left.shape[:2]
+        div = self.net.divisor
+        lt = _to_tensor(left, div).to(self.device)
+        rt = _to_tensor(right, div).to(self.device)
+        s1 = self.net.stage1
+        fused = self.bf16 and self.device.type == "cpu"
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
+            fl = (s1._extract_fused(lt) if fused else s1.extract(lt)).float()
+            fr = (s1._extract_fused(rt) if fused else s1.extract(rt)).float()
+        sg = self.sgbm.estimate(StereoPair(left, right), drange)
+        hp, wp = lt.shape[-2:]
+
+        def at_features(m: np.ndarray, fill) -> torch.Tensor:  # (h, w) -> (1, Hp/4, Wp/4) at 4j + 2
+            pad = np.pad(m, ((0, hp - h), (0, wp - w)), mode="constant", constant_values=fill)
+            return torch.from_numpy(np.ascontiguousarray(pad[2::4, 2::4]))[None].to(self.device)
+
+        reg_l = Regression(at_features(sg.left / 4, 0.0), at_features(sg.confidence, 0.0))
+        reg_r = Regression(at_features(sg.right / 4, 0.0), at_features(sg.confidence_right, 0.0))
+        masks = (at_features(sg.valid, False), at_features(sg.valid_right, False))
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
+            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, masks=masks)
+        return {
+            "d_left": out.left.full.float()[0, :h, :w],
+            "d_right": out.right_mirrored.full.float()[0].flip(-1)[:h, :w],
+            "r_left": torch.from_numpy(sg.confidence),
+            "r_right": torch.from_numpy(sg.confidence_right),
+            "valid_left": torch.from_numpy(sg.valid),
+            "valid_right": torch.from_numpy(sg.valid_right),
+        }

@@ -20,7 +20,10 @@ def test_registered_with_shipped_weights(backend):
     assert backend.version.startswith("learned_v1@")
 
 
-def test_contract_shapes_range_and_masks(backend):
+@pytest.mark.parametrize("name", ["learned", "sgbm-complete"])
+def test_contract_shapes_range_and_masks(name, backend):
+    if name != "learned":
+        backend = create_backend(name, device="cpu")
     drange = DisparityRange(-24, 24)
     pair, gt = synthetic_pair(200, 96, drange)  # not a multiple of the divisor: padded and cropped
     d = backend.estimate(pair, drange)
@@ -28,7 +31,7 @@ def test_contract_shapes_range_and_masks(backend):
     assert d.left.dtype == np.float32 and np.isfinite(d.left).all() and np.isfinite(d.right).all()
     assert d.left.min() >= -24 and d.left.max() <= 24
     assert d.valid.dtype == np.bool_ and 0 <= d.confidence.min() and d.confidence.max() <= 1
-    assert d.backend == "learned" and d.range == drange
+    assert d.backend == name and d.range == drange
 
 
 def test_strips_bound_memory_and_agree(backend):

@@ -78,10 +78,12 @@ class FullNet(nn.Module):
         reg_r: Regression,
         with_scales: bool,
         fused: bool = False,
+        masks: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> FullOutputs:
         """Completion of both views from stage-1 features and regressions (feature scale);
-        ``fused`` runs the completion's bf16 inference copy."""
-        ml, mr = semi_dense_masks(reg_l, reg_r, self.tau)
+        ``fused`` runs the completion's bf16 inference copy. ``masks``: semi-dense masks of another
+        source (e.g. sgbm's left-right check) instead of stage 1's ``r > tau`` and check."""
+        ml, mr = masks if masks is not None else semi_dense_masks(reg_l, reg_r, self.tau)
         b = left.shape[0]
         inp = CompletionInputs(
             d_init=torch.cat([reg_l.disp, reg_r.disp.flip(-1)]).detach(),
