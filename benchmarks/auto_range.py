@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from stereo2view.disparity.autorange import estimate_range, sample_pairs
+from stereo2view.disparity.autorange import estimate_range, sample_selection
 from stereo2view.evaluation.datasets import data_root, dataset_available, iter_samples
 from stereo2view.io.source import open_stereo_source
 from stereo2view.types import DisparityRange
@@ -92,10 +92,9 @@ def rows(root=None, reference: bool = False) -> list[dict]:
         with open_stereo_source([path], layout=layout) as src:
             n = src.info.frame_count
 
-        def opener(start, frames, step, path=path, layout=layout):
-            return open_stereo_source([path], layout=layout, start=start, frames=frames, step=step)
-
-        pairs = sample_pairs(opener, n, count=count)
+        offset, k, stride = sample_selection(n, count=count)
+        with open_stereo_source([path], layout=layout, start=offset, frames=k, step=stride) as src:
+            pairs = list(src)
         t0 = time.perf_counter()
         est = estimate_range(pairs)
         secs = time.perf_counter() - t0

@@ -92,7 +92,9 @@ def format_report(rep: dict) -> str:
             f"  d px : {_fmt_stats(s['disparity_px'], '')}",
             f"  d %W : {_fmt_stats(s['disparity_pct'], '%')}",
             f"  budget used: behind {s['behind_pct']:g}%, front {s['front_pct']:g}% of width; "
-            f"suggested --range {rng[0]:g} {rng[1]:g}" if rng else "  no disparities found",
+            f"suggested --range {rng[0]:g} {rng[1]:g}"
+            if rng
+            else "  no disparities found",
             f"  comfort --positions {s['comfort_positions'][0]:g} {s['comfort_positions'][1]:g} "
             f"(scale {s['scale']:g})",
         ]

@@ -15,14 +15,14 @@ import threading
 from collections.abc import Sequence
 from contextlib import contextmanager
 
-from ..config import DEFAULT_RANGE, DEFAULT_VIEWS, EXPORTS, LAYOUTS, PACKS, build_config
-from ..disparity.base import list_backends
-from ..displays import DISPLAYS, QUILT_FITS
-from .main import PROG, Parser, global_options, setup_logging, version_string
+from ..config import DEFAULT_RANGE_TEXT, DEFAULT_VIEWS, SETTINGS, build_config, stage_titles
+from ..settings import Setting
+from .main import PROG, SUBCOMMANDS, Parser, global_options, setup_logging, version_string
 
 log = logging.getLogger("stereo2view.cli")
 
 S = argparse.SUPPRESS
+TITLES = stage_titles()
 
 DESCRIPTION = """\
 Estimate a signed disparity map for every stereo frame and synthesize new views:
@@ -35,11 +35,13 @@ image pair (left right) or one packed still (.jps: right eye first)."""
 
 EPILOG = f"""\
 defaults (no flags): range auto (feature matches on 5 frames plus a safety margin, shown on stderr;
-  {DEFAULT_RANGE[0]:g}..{DEFAULT_RANGE[1]:g} px, narrowed to +-width/4 for eyes narrower than 400 px, when
-  too few matches), model sgbm, {DEFAULT_VIEWS} views evenly spaced from the left (0) to the
-  right (1) view, --pack auto (a quilt for 3+ views, the input's own packing for 2 views, a plain
-  stream for 1), output next to the first input as <stem>_s2v... (a folder <stem>_s2v/ when the
-  run writes several files or EXRs). With --export and no view flags only the EXRs are written.
+  {DEFAULT_RANGE_TEXT}, when too few matches), model sgbm,
+  {DEFAULT_VIEWS} views evenly spaced from the left (0) to the right (1) view, --pack auto (a quilt for
+  3+ views, the input's own packing for 2 views, a plain stream for 1), output next to the first
+  input as <stem>_s2v... (a folder <stem>_s2v/ when the run writes several files or EXRs). With
+  --export and no view flags only the EXRs are written. Presets set the same settings in TOML
+  tables named like the groups above ([input], [disparity] with [disparity.options], [temporal],
+  [views], [output], [camera]).
 
 examples:
   {PROG} movie_SBS.mkv --range -100 100            5-view quilt video, audio copied
@@ -49,58 +51,50 @@ examples:
   {PROG} movie.mkv --export disparity,confidence -o exr/    EXRs only: exr/movie.000000.exr ...
   {PROG} pair_L.png pair_R.png --range 0 64 --views 9 --pack frames
   {PROG} clip.mp4 --preset lookingglass            48 views, 8x6 quilt named *_qs8x6a<aspect>
+  {PROG} analyze movie.mkv                         depth budget per shot, suggested --range
   {PROG} presets                                   list the presets and what they set
 
-other commands: {PROG} presets | eval | train  (see '{PROG} COMMAND --help')
+other commands: {PROG} {" | ".join(SUBCOMMANDS)}  (see '{PROG} COMMAND --help')
 exit status: 0 ok, 1 error, 2 bad usage, 130 interrupted (Ctrl-C); docs/usage.md has the details."""
 
 
-def _export_list(text: str) -> tuple[str, ...]:
-    names = tuple(dict.fromkeys(t.strip().lower() for t in text.split(",") if t.strip()))
-    bad = [n for n in names if n not in EXPORTS]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"invalid choice {bad[0] if bad else text!r} (choose from {', '.join(EXPORTS)}, comma-separated)"
-        )
-    return names
+def _cli_type(s: Setting):
+    """argparse ``type`` for one value of the setting ``s``: its parser and check, one line."""
+
+    def convert(text: str):
+        try:
+            return s.parse(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    convert.__name__ = s.kind  # argparse names it in "invalid <name> value"
+    return convert
 
 
-def _grid(text: str) -> tuple[int, int]:
-    try:
-        cols, rows = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected COLSxROWS like 8x6, got {text!r}") from None
-    if cols < 1 or rows < 1:
-        raise argparse.ArgumentTypeError(f"expected COLSxROWS with both >= 1, got {text!r}")
-    return cols, rows
-
-
-def _nonneg_int(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
-
-
-def _pos_int(text: str) -> int:
-    v = int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _pos_float(text: str) -> float:
-    v = float(text)
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
-    return v
+def add_setting(group, s: Setting) -> None:
+    """The argparse flag of the setting ``s`` (generated from its declaration)."""
+    kw: dict = {"dest": s.key, "help": s.help_text()}
+    if s.metavar is not None:
+        kw["metavar"] = s.metavar
+    if s.kind == "bool":
+        kw["action"] = "store_true"
+    elif s.kind == "options":
+        kw["action"] = "append"
+    elif s.kind in ("floats", "range"):  # one float per argument; the setting parser checks the rest
+        kw.update(nargs="+" if s.kind == "floats" else 2, type=float)
+    elif s.choices is not None:
+        kw["choices"] = tuple(s.choices() if callable(s.choices) else s.choices)
+    else:
+        kw["type"] = _cli_type(s)
+    group.add_argument(s.flag, **kw)
+    if s.kind == "range":
+        group.add_argument(f"{s.flag}-auto", dest=s.key, action="store_const", const="auto", help=S)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    backends = list_backends()
     p = Parser(
         prog=PROG,
-        usage=f"{PROG} INPUT [INPUT2] [options]\n       {PROG} {{presets,eval,train}} ...",
+        usage=f"{PROG} INPUT [INPUT2] [options]\n       {PROG} {{{','.join(SUBCOMMANDS)}}} ...",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -114,123 +108,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="INPUT",
         help="one packed video / still / frame folder, or two inputs: left right",
     )
-
-    g = p.add_argument_group("input")
-    g.add_argument(
-        "--layout",
-        choices=LAYOUTS,
-        help="packing of a single input (default auto: filename tag such as _SBS/_HSBS/_TB/_HTAB, "
-        "stream metadata, else the aspect ratio)",
-    )
-    g.add_argument(
-        "--swap-eyes", action="store_true", help="the first half holds the right eye (like _RL files)"
-    )
-    g.add_argument(
-        "--start", type=_nonneg_int, metavar="N", help="first frame to process, 0-based (default 0)"
-    )
-    g.add_argument("--frames", type=_pos_int, metavar="N", help="process at most N frames (default: all)")
-    g.add_argument(
-        "--step",
-        type=_pos_int,
-        metavar="N",
-        help="take every Nth frame (default 1; video output fps is divided by N)",
-    )
-
-    g = p.add_argument_group("disparity")
-    g.add_argument(
-        "--range",
-        nargs=2,
-        type=float,
-        metavar=("MIN", "MAX"),
-        help="signed disparity search range in px, d = x_left - x_right, or 'auto' (the default): "
-        "estimated from sparse feature matches on 5 frames plus a safety margin (see "
-        "'stereo2view analyze' for a per-shot report)",
-    )
-    g.add_argument("--range-auto", dest="range", action="store_const", const="auto", help=S)
-    g.add_argument(
-        "--model",
-        choices=sorted(backends),
-        help="disparity backend (default sgbm): " + "; ".join(f"{k}: {v}" for k, v in backends.items()),
-    )
-
-    g.add_argument(
-        "--temporal",
-        choices=("auto", "on", "off"),
-        help="temporal filtering of the disparities: static content stops flickering "
-        "(default auto: on for videos and frame folders, off for one pair)",
-    )
-
-    g = p.add_argument_group("views")
-    v = g.add_mutually_exclusive_group()
-    v.add_argument(
-        "--views",
-        type=_pos_int,
-        metavar="K",
-        help=f"K views evenly spaced from 0 (left) to 1 (right) (default {DEFAULT_VIEWS})",
-    )
-    v.add_argument(
-        "--positions",
-        nargs="+",
-        type=float,
-        metavar="P",
-        help="explicit view positions: 0 = left, 1 = right, outside [0, 1] extrapolates "
-        "(e.g. 0.25 0.75 halves the depth budget)",
-    )
-
-    g = p.add_argument_group("output")
-    g.add_argument(
-        "--pack",
-        choices=PACKS,
-        help="sbs|hsbs|tab|htab: a stereo pair (exactly two positions); anaglyph: red-cyan (Dubois) "
-        "of two positions, to check depth on a plain screen; quilt: Looking Glass quilt "
-        "(view 0 bottom-left); separate: one video/image per view; frames: one image sequence "
-        "folder per view; none: no views (with --export); auto (default): see below",
-    )
-    g.add_argument(
-        "--quilt-grid",
-        type=_grid,
-        metavar="COLSxROWS",
-        help="quilt grid (default: the --quilt display's, else 45 -> 5x9, 48 -> 8x6, near-square)",
-    )
-    g.add_argument(
-        "--quilt",
-        choices=sorted(DISPLAYS),
-        help="Looking Glass display: its quilt grid, size and view aspect (manufacturer's figures); "
-        "views are rendered at their tile size: "
-        + "; ".join(f"{k} = {d.cols}x{d.rows} at {d.width}x{d.height}" for k, d in DISPLAYS.items()),
-    )
-    g.add_argument(
-        "--quilt-size",
-        type=_grid,
-        metavar="WxH",
-        help="quilt frame size in px (overrides the display's; views rendered at WxH / grid)",
-    )
-    g.add_argument(
-        "--quilt-fit",
-        choices=QUILT_FITS,
-        help="input aspect differs from the display's: pad (default, whole picture) or crop (fill)",
-    )
-    g.add_argument(
-        "--export",
-        type=_export_list,
-        metavar="LIST",
-        help="EXR per frame <name>.<frame:06d>.exr, comma-separated: disparity (disparityL/R.x,y), "
-        "confidence (confidence.L, mask.L), depth (depth.Z, needs --focal-px and --baseline)",
-    )
-    g.add_argument(
-        "--preview",
-        action="store_true",
-        help="also write preview PNGs (disparity and confidence with a px/0..1 colour bar, semi-dense "
-        "mask, views with their holes, a contact sheet) of a few frames into <output folder>/preview/ "
-        "(<name>_preview/ beside a single output file); the disparity colour scale is the search range",
-    )
-    g.add_argument(
-        "--preview-every",
-        type=_pos_int,
-        metavar="N",
-        help="preview the first frame and every Nth processed frame after it (implies --preview; "
-        "default: about 5 previews per run, each frame of a run of up to 5 frames)",
-    )
+    groups: dict[str, argparse._ArgumentGroup] = {}
+    exclusive: dict[str, argparse._MutuallyExclusiveGroup] = {}
+    for s in SETTINGS.values():
+        if s.table not in groups:
+            groups[s.table] = p.add_argument_group(TITLES.get(s.table, s.table))
+        g = groups[s.table]
+        if s.exclusive is not None:
+            g = exclusive.setdefault(s.exclusive, g.add_mutually_exclusive_group())
+        add_setting(g, s)
+    g = groups["output"]
     g.add_argument(
         "-o",
         "--output",
@@ -249,59 +136,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(<output>.parts/) and frame/EXR files are kept, the rest is written (a run with other "
         "settings is refused)",
     )
-    g.add_argument(
-        "--segment-frames",
-        type=_pos_int,
-        metavar="N",
-        help="video outputs are written in segments of N frames, joined by stream copy at the end "
-        "(default 240; the temporal filter restarts at each segment)",
-    )
-
-    g = p.add_argument_group("camera (for --export depth)")
-    g.add_argument("--focal-px", type=_pos_float, metavar="F", help="focal length in px at input resolution")
-    g.add_argument(
-        "--baseline", type=_pos_float, metavar="B", help="camera baseline (depth comes out in its units)"
-    )
-    g.add_argument(
-        "--disparity-at-infinity",
-        type=float,
-        metavar="D",
-        help="disparity of points at infinity, px (default 0; negative for converged 3D movies)",
-    )
     return p
-
-
-#: argparse destination -> settings key (see stereo2view.config.SETTINGS)
-_SETTING_KEYS = (
-    "layout",
-    "swap_eyes",
-    "start",
-    "frames",
-    "step",
-    "range",
-    "model",
-    "temporal",
-    "views",
-    "positions",
-    "pack",
-    "quilt_grid",
-    "quilt",
-    "quilt_size",
-    "quilt_fit",
-    "export",
-    "preview",
-    "preview_every",
-    "segment_frames",
-    "focal_px",
-    "baseline",
-    "disparity_at_infinity",
-)
 
 
 def explicit_settings(args: argparse.Namespace) -> dict:
     """The settings the user gave on the command line (argparse defaults are suppressed)."""
     ns = vars(args)
-    return {k: ns[k] for k in _SETTING_KEYS if k in ns}
+    return {k: ns[k] for k in SETTINGS if k in ns}
 
 
 class _Progress:

@@ -17,13 +17,14 @@ import json
 import math
 from typing import Any
 
+from stereo2view.config import user_range
+from stereo2view.disparity.autorange import DEFAULT_RANGE
 from stereo2view.disparity.base import list_backends
 from stereo2view.errors import S2VError
 from stereo2view.evaluation.datasets import DATASETS, dataset_available
 from stereo2view.evaluation.disparity_eval import PROTOCOLS, WIDE_RANGE, evaluate_disparity
 from stereo2view.evaluation.speed import benchmark_backend
 from stereo2view.evaluation.view_eval import SPECIAL_SOURCES, evaluate_views
-from stereo2view.types import DisparityRange
 
 _DISP_COLS = (
     ("EPE", "epe"),
@@ -99,9 +100,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--range",
         nargs=2,
         type=float,
-        default=[-100.0, 100.0],
+        default=list(DEFAULT_RANGE),
         metavar=("MIN", "MAX"),
-        help="signed search range, px (default -100 100)",
+        help=f"signed search range, px (default {DEFAULT_RANGE[0]:g} {DEFAULT_RANGE[1]:g})",
     )
     s.add_argument("--repeat", type=int, default=3, help="timed runs after one untimed warm-up (default 3)")
     s.add_argument("--no-trace-memory", action="store_true", help="skip the tracemalloc warm-up run")
@@ -239,7 +240,7 @@ def compute(args: argparse.Namespace) -> dict[str, Any]:
         return evaluate_views(args.dataset, args.model, args.position, root=args.data_root, samples=samples)
     w, h = args.size
     return benchmark_backend(
-        args.model, w, h, DisparityRange(*args.range), args.repeat, trace_memory=not args.no_trace_memory
+        args.model, w, h, user_range(*args.range), args.repeat, trace_memory=not args.no_trace_memory
     )
 
 

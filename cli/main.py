@@ -2,8 +2,10 @@
 
 ``stereo2view INPUT [INPUT2] [flags]`` converts; ``stereo2view presets|eval|train ...`` run the
 subcommands (a first positional argument that names a subcommand dispatches, anything else is an
-input of the convert command). Errors are one line on stderr, ``stereo2view: error: ...``, with
-exit status 1 (2 for bad usage, 130 for Ctrl-C); ``--debug`` shows the traceback.
+input of the convert command). User errors (:class:`~stereo2view.errors.S2VError`, ``OSError``)
+are one line on stderr, ``stereo2view: error: ...``, with exit status 1 (2 for bad usage, 130 for
+Ctrl-C); any other exception is a bug and says so ("internal error ... rerun with --debug and
+report it"); ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
@@ -123,20 +125,6 @@ def _subcommand_parser(name: str) -> argparse.ArgumentParser:
     return parser
 
 
-def available_subcommands() -> list[str]:
-    """Subcommands whose modules are installed."""
-    from importlib.util import find_spec
-
-    out = []
-    for name, mod in SUBCOMMANDS.items():
-        try:
-            if find_spec(mod) is not None:
-                out.append(name)
-        except (ImportError, ValueError):
-            pass
-    return out
-
-
 def _dispatch(argv: list[str]) -> int:
     command = _first_command(argv)
     if command is not None:
@@ -167,22 +155,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = str(e) if isinstance(e, Cancelled) else "interrupted; unfinished outputs removed"
         error_line(msg)
         return EXIT_INTERRUPTED
-    except (S2VError, ValueError, OSError) as e:
+    except (S2VError, OSError) as e:  # the user's to fix: one line
         if debug:
             raise
         text = " ".join(str(e).split()) or type(e).__name__
-        if isinstance(e, OSError) and not isinstance(e, S2VError) and e.filename:
+        if isinstance(e, OSError) and e.filename:
             text = f"{e.filename}: {e.strerror or text}"
         error_line(text)
         return EXIT_ERROR
     except SystemExit:
         raise
-    except Exception as e:  # an internal error: still one line unless --debug
+    except Exception as e:  # anything else is a bug (ValueError/TypeError included)
         if debug:
             raise
         error_line(
             f"internal error ({type(e).__name__}: {' '.join(str(e).split())}); "
-            "run again with --debug for the traceback"
+            "rerun with --debug and report it"
         )
         return EXIT_ERROR
 

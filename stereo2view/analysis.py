@@ -345,8 +345,19 @@ def analyze(
         counts, edges = np.histogram(pooled, bins=bins, range=(lo, max(hi, lo + 1)))
         hist = ([round(float(e), 3) for e in edges], [int(c) for c in counts])
     return AnalysisReport(
-        name, eye_width, eye_height, decoded, len(samples), every, cut_frames, shots, overall, samples, o,
-        hist, distances,
+        name,
+        eye_width,
+        eye_height,
+        decoded,
+        len(samples),
+        every,
+        cut_frames,
+        shots,
+        overall,
+        samples,
+        o,
+        hist,
+        distances,
     )
 
 
@@ -444,16 +455,25 @@ def plot_report(report: AnalysisReport, width: int = 1200) -> np.ndarray:
         f"{report.overall.comfort_positions[0]:g} {report.overall.comfort_positions[1]:g}"
         if rng
         else f"{report.input}: no disparities found",
-        20, 28, scale=0.5, thick=1,
+        20,
+        28,
+        scale=0.5,
+        thick=1,
     )
     budget = (-o.max_behind * W / 100.0, o.max_front * W / 100.0)
     if len(edges) > 1:
         lo = min(edges[0], budget[0], rng[0] if rng else edges[0])
         hi = max(edges[-1], budget[1], rng[1] if rng else edges[-1])
         pct = np.asarray(counts, float) * 100.0 / max(1, sum(counts))
-        ax = _Axes(c, (90, 70, width - 30, 330), (lo, hi), (0.0, float(pct.max()) * 1.1),
-                   "disparity histogram (all sampled frames)", "d = x_L - x_R, px  (% of width in brackets "
-                   "at the budget lines)", "% of values")
+        ax = _Axes(
+            c,
+            (90, 70, width - 30, 330),
+            (lo, hi),
+            (0.0, float(pct.max()) * 1.1),
+            "disparity histogram (all sampled frames)",
+            "d = x_L - x_R, px  (% of width in brackets at the budget lines)",
+            "% of values",
+        )
         for e0, e1, p in zip(edges[:-1], edges[1:], pct, strict=True):
             col = _BLUE if (e0 + e1) / 2 < 0 else _RED
             cv2.rectangle(c, (ax.px(e0), ax.py(p)), (max(ax.px(e0), ax.px(e1) - 1), ax.py(0)), col, -1)
@@ -468,9 +488,15 @@ def plot_report(report: AnalysisReport, width: int = 1200) -> np.ndarray:
         if frames:
             x0, x1 = report.shots[0].start, report.shots[-1].end
             ys = [v[k] for v in vals for k in ("min", "max")] + list(budget)
-            ax = _Axes(c, (90, 420, width - 30, h - 70), (x0, max(x1, x0 + 1)), (min(ys), max(ys)),
-                       "per sampled frame: p1 / p50 / p99 (lines), min..max (grey)", "source frame",
-                       "d, px")
+            ax = _Axes(
+                c,
+                (90, 420, width - 30, h - 70),
+                (x0, max(x1, x0 + 1)),
+                (min(ys), max(ys)),
+                "per sampled frame: p1 / p50 / p99 (lines), min..max (grey)",
+                "source frame",
+                "d, px",
+            )
             for f, v in zip(frames, vals, strict=True):
                 cv2.line(c, (ax.px(f), ax.py(v["min"])), (ax.px(f), ax.py(v["max"])), _GREY, 2)
             ax.hline(0.0, _FG, "screen (d = 0)")

@@ -1,10 +1,12 @@
 """Typed run configuration: one frozen dataclass per stage, a :class:`PipelineConfig`, presets.
 
-Data flow: ``settings`` (a flat mapping, see :data:`SETTINGS`) -> :func:`build_config` ->
-:class:`PipelineConfig` -> :func:`stereo2view.pipeline.run`. Presets are TOML files whose keys are
-the same settings (grouped in tables for readability). :func:`merge_settings` layers
-``defaults < preset < explicit`` so that a flag the user gave always wins over the preset,
-and a flag the user did not give never overrides the preset.
+Every user-settable field is declared once, with :func:`stereo2view.settings.setting` (type,
+default, help, limits, choices); from that description come the flat setting keys
+(:data:`SETTINGS`), the preset TOML keys (``[table] name``), the validation and the CLI flags
+with their ``--help`` defaults. Data flow: ``settings`` (a flat mapping) ->
+:func:`build_config` -> :class:`PipelineConfig` -> :func:`stereo2view.pipeline.run`.
+:func:`merge_settings` layers ``defaults < preset < explicit`` so that a flag the user gave
+always wins over the preset, and a flag the user did not give never overrides the preset.
 
 Conventions: disparity ``d = x_L - x_R`` in px at input resolution (signed ranges allowed);
 positions ``p``: 0 = left view, 1 = right view, outside ``[0, 1]`` extrapolates.
@@ -18,12 +20,17 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
+from .disparity.autorange import DEFAULT_RANGE, NARROW_FACTOR, default_range
 from .displays import DISPLAYS, QUILT_FITS
-from .errors import S2VError
+from .errors import RangeError, S2VError
+from .settings import Setting, collect, derived, setting
 from .synthesis.views import SynthesisConfig, evenly_spaced_positions
 from .types import DisparityRange
+
+if TYPE_CHECKING:
+    from .io.source import StereoSource
 
 try:  # Python >= 3.11
     import tomllib
@@ -53,6 +60,7 @@ __all__ = [
     "merge_settings",
     "build_config",
     "config_from_settings",
+    "user_range",
 ]
 
 LAYOUTS = ("auto", "sbs", "hsbs", "tab", "htab")
@@ -62,11 +70,6 @@ EXPORTS = ("disparity", "confidence", "depth")
 TEMPORAL_MODES = ("auto", "on", "off")
 #: Video outputs are written in segments of this many frames (joined at the end; see --resume).
 DEFAULT_SEGMENT_FRAMES = 240
-
-#: Fallback of the automatic range (no ``--range``, or ``--range auto``) when an input gives too
-#: few feature matches (a 3D movie's signed range).
-#: It is narrowed to fit images narrower than 4x its extent (see :meth:`DisparityConfig.range_for`).
-DEFAULT_RANGE = (-100.0, 100.0)
 #: Number of evenly spaced views when neither ``--views`` nor ``--positions`` is set.
 DEFAULT_VIEWS = 5
 
@@ -80,12 +83,46 @@ def evenly_spaced(k: int) -> tuple[float, ...]:
     return tuple(evenly_spaced_positions(k))
 
 
+def user_range(dmin: float, dmax: float, origin: str = "--range") -> DisparityRange:
+    """A :class:`DisparityRange` from user values; :class:`RangeError` (naming ``origin``) if bad."""
+    try:
+        return DisparityRange(float(dmin), float(dmax))
+    except ValueError as e:
+        raise RangeError(f"{origin}: {e}") from None
+
+
+class _Checked:
+    """Stage-config base: validate every setting field against its declaration on construction."""
+
+    TABLE: ClassVar[str] = ""
+    TITLE: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for s in _FIELDS[type(self)]:
+            try:
+                s.check(getattr(self, s.field))  # type: ignore[arg-type]
+            except ValueError as e:
+                raise S2VError(f"{s.flag} {e}" if str(e).startswith("must") else str(e)) from None
+
+
+def _backends() -> list[str]:
+    from .disparity.base import list_backends
+
+    return sorted(list_backends())
+
+
+def _backend_help() -> str:
+    from .disparity.base import list_backends
+
+    return "disparity backend: " + "; ".join(f"{k}: {v}" for k, v in list_backends().items())
+
+
 # ---------------------------------------------------------------------------------------------
 # Stage configs
 
 
 @dataclass(frozen=True)
-class InputConfig:
+class InputConfig(_Checked):
     """What to decode. ``paths``: one packed video/still/folder, or two (left, right) inputs.
 
     ``layout``: packing of a single input (``auto`` detects it); ``swap_eyes``: right eye first.
@@ -93,70 +130,195 @@ class InputConfig:
     the end).
     """
 
+    TABLE: ClassVar[str] = "input"
+    TITLE: ClassVar[str] = "input"
+
     paths: tuple[Path, ...]
-    layout: str = "auto"
-    swap_eyes: bool = False
-    start: int = 0
-    frames: int | None = None
-    step: int = 1
+    layout: str = setting(
+        "auto",
+        choices=LAYOUTS,
+        help="packing of a single input",
+        default_text="auto: filename tag such as _SBS/_HSBS/_TB/_HTAB, stream metadata, else the "
+        "aspect ratio",
+    )
+    swap_eyes: bool = setting(False, help="the first half holds the right eye (like _RL files)")
+    start: int = setting(0, minimum=0, metavar="N", help="first frame to process, 0-based")
+    frames: int | None = setting(
+        None, kind="int", minimum=1, metavar="N", help="process at most N frames", default_text="all"
+    )
+    step: int = setting(
+        1, minimum=1, metavar="N", help="take every Nth frame (video output fps is divided by N)"
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "paths", tuple(Path(p) for p in self.paths))
         if not 1 <= len(self.paths) <= 2:
             raise S2VError(f"give one packed input or two (left, right) inputs, got {len(self.paths)}")
-        if self.layout not in LAYOUTS:
-            raise S2VError(f"unknown layout {self.layout!r}; choose one of: {', '.join(LAYOUTS)}")
-        if self.start < 0:
-            raise S2VError(f"--start must be >= 0, got {self.start}")
-        if self.frames is not None and self.frames < 1:
-            raise S2VError(f"--frames must be >= 1, got {self.frames}")
-        if self.step < 1:
-            raise S2VError(f"--step must be >= 1, got {self.step}")
+        super().__post_init__()
+
+    def open(self, skip: int = 0, count: int | None = None, stride: int = 1) -> StereoSource:
+        """Open the selection as a :class:`~stereo2view.io.source.StereoSource` (the one way to
+        open the input). ``skip``: start at this position of the selection; ``count``: at most
+        this many pairs (default: to the selection's end); ``stride``: every ``stride``-th
+        selected frame. Raises :class:`~stereo2view.errors.InputError`."""
+        from .io.source import open_stereo_source
+
+        if count is None and self.frames is not None:
+            count = -(-(self.frames - skip) // stride)
+        return open_stereo_source(
+            [str(p) for p in self.paths],
+            layout=self.layout,
+            swap_eyes=self.swap_eyes,
+            start=self.start + skip * self.step,
+            frames=count,
+            step=self.step * stride,
+        )
 
 
 @dataclass(frozen=True)
-class DisparityConfig:
+class DisparityConfig(_Checked):
     """Disparity stage: registered backend ``model`` and the signed search ``range``.
 
     ``range=None`` means automatic (``--range auto``, also without ``--range``): the pipeline
     estimates it from a few frames (:mod:`stereo2view.disparity.autorange`) and falls back to
-    :meth:`range_for` (the default :data:`DEFAULT_RANGE`, narrowed for small images).
-    ``options``: extra keyword arguments for the backend factory.
+    :meth:`range_for` (:func:`~stereo2view.disparity.autorange.default_range`).
+    ``options``: extra keyword arguments for the backend factory (``[disparity.options]``).
     """
 
-    model: str = "sgbm"
-    range: DisparityRange | None = None
-    options: Mapping[str, Any] = field(default_factory=dict)
+    TABLE: ClassVar[str] = "disparity"
+    TITLE: ClassVar[str] = "disparity"
+
+    model: str = setting("sgbm", choices=_backends, help=_backend_help)
+    range: DisparityRange | None = setting(
+        None,
+        kind="range",
+        metavar=("MIN", "MAX"),
+        help="signed disparity search range in px, d = x_left - x_right, or 'auto': estimated from "
+        "sparse feature matches on 5 frames plus a safety margin (see 'stereo2view analyze' for a "
+        "per-shot report)",
+        default_text="auto",
+    )
+    options: Mapping[str, Any] = setting(
+        kind="options",
+        default_factory=dict,
+        flag="--model-option",
+        metavar="KEY=VALUE",
+        help="keyword argument of the backend, repeatable (e.g. block_size=7 for sgbm, tau=0.3 for "
+        "semidense); presets: a [disparity.options] table",
+    )
 
     def range_for(self, image_width: int) -> DisparityRange:
-        """The range to search in an image ``image_width`` px wide (raises ``S2VError`` if an
-        explicit range cannot fit)."""
+        """The range to search in an image ``image_width`` px wide (raises
+        :class:`~stereo2view.errors.RangeError` if an explicit range cannot fit)."""
         if self.range is not None:
-            try:
-                self.range.check_fits(image_width)
-            except ValueError as e:
-                raise S2VError(str(e)) from None
+            self.range.check_fits(image_width)
             return self.range
-        lo, hi = DEFAULT_RANGE
-        limit = max(1, image_width // 4)
-        if max(-lo, hi) > limit:
+        rng = default_range(image_width)
+        if (rng.dmin, rng.dmax) != DEFAULT_RANGE:
             log.info(
-                "default range %g..%g narrowed to %d..%d for a %d px wide image",
-                lo,
-                hi,
-                -limit,
-                limit,
+                "default range %s narrowed to %s for a %d px wide image",
+                DisparityRange(*DEFAULT_RANGE),
+                rng,
                 image_width,
             )
-            lo, hi = -limit, limit
-        return DisparityRange(float(lo), float(hi))
+        return rng
 
 
 @dataclass(frozen=True)
-class ViewsConfig:
-    """Positions of the views to synthesize (0 = left, 1 = right); empty = no synthesis."""
+class TemporalConfig(_Checked):
+    """Temporal filter of the disparities (see :mod:`stereo2view.temporal`); preset table
+    ``[temporal]``, flags ``--temporal`` and ``--temporal-<name>``.
 
-    positions: tuple[float, ...] = evenly_spaced(DEFAULT_VIEWS)
+    The steady-state weight of a new, fully confident frame at a static pixel is
+    ``1 / (1 + memory)``; a pixel's history weight falls as ``exp(-(dI / change)^2 / 2)``.
+    """
+
+    TABLE: ClassVar[str] = "temporal"
+    TITLE: ClassVar[str] = "temporal filter"
+
+    mode: str = setting(
+        "auto",
+        key="temporal",
+        name="mode",
+        choices=TEMPORAL_MODES,
+        help="temporal filtering of the disparities: static content stops flickering",
+        default_text="auto: on for videos and frame folders, off for one pair",
+    )
+    memory: float = setting(
+        4.0,
+        key="temporal_memory",
+        name="memory",
+        minimum=0,
+        metavar="F",
+        help="cap of the accumulated history weight, in frames of confidence 1",
+    )
+    change: float = setting(
+        0.03,
+        key="temporal_change",
+        name="change",
+        minimum=0,
+        strict=True,
+        metavar="DI",
+        help="intensity change (largest per RGB channel, [0, 1] units, after the blur) at which a "
+        "pixel counts as changed",
+    )
+    jump: float = setting(
+        0.0,
+        key="temporal_jump",
+        name="jump",
+        minimum=0,
+        metavar="PX",
+        help="disparity change (5x5 median) at which the history is also forgotten, 0 = off (on "
+        "the generated benchmark it costs half the flicker reduction for no accuracy gain)",
+    )
+    cut: float = setting(
+        0.12,
+        key="temporal_cut",
+        name="cut",
+        minimum=0,
+        strict=True,
+        metavar="DI",
+        help="mean intensity change above which the frame is a cut and the history is dropped",
+    )
+    blur: float = setting(
+        1.0,
+        key="temporal_blur",
+        name="blur",
+        minimum=0,
+        metavar="SIGMA",
+        help="Gaussian sigma (px) applied before the change test",
+    )
+    flow: bool = setting(
+        False,
+        key="temporal_flow",
+        name="flow",
+        help="motion-compensate the history with dense optical flow (for camera motion)",
+    )
+
+    def active_for(self, source_kind: str) -> bool:
+        """Whether the filter runs for a source of this kind (``auto``: every multi-frame source)."""
+        if self.mode == "auto":
+            return source_kind in ("video", "two_videos", "frames")
+        return self.mode == "on"
+
+
+@dataclass(frozen=True)
+class ViewsConfig(_Checked):
+    """Positions of the views to synthesize (0 = left, 1 = right); empty = no synthesis.
+    The ``views`` setting (:data:`VIEWS`) is the same thing as a count."""
+
+    TABLE: ClassVar[str] = "views"
+    TITLE: ClassVar[str] = "views"
+
+    positions: tuple[float, ...] = setting(
+        evenly_spaced(DEFAULT_VIEWS),
+        kind="floats",
+        metavar="P",
+        exclusive="views",
+        help="explicit view positions: 0 = left, 1 = right, outside [0, 1] extrapolates "
+        "(e.g. 0.25 0.75 halves the depth budget)",
+        default_text=f"{DEFAULT_VIEWS} evenly spaced views",
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "positions", tuple(float(p) for p in self.positions))
@@ -164,27 +326,20 @@ class ViewsConfig:
             raise S2VError(f"view positions must be finite numbers, got {self.positions}")
 
 
-@dataclass(frozen=True)
-class CameraConfig:
-    """Camera for ``depth`` export: ``Z = focal_px * baseline / (d - disparity_at_infinity)``."""
-
-    focal_px: float | None = None
-    baseline: float | None = None
-    disparity_at_infinity: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.focal_px is not None and not (self.focal_px > 0 and math.isfinite(self.focal_px)):
-            raise S2VError(f"--focal-px must be > 0, got {self.focal_px}")
-        if self.baseline is not None and not (self.baseline > 0 and math.isfinite(self.baseline)):
-            raise S2VError(f"--baseline must be > 0, got {self.baseline}")
-
-    @property
-    def complete(self) -> bool:
-        return self.focal_px is not None and self.baseline is not None
+#: ``--views K``: K positions evenly spaced over [0, 1] (sets :attr:`ViewsConfig.positions`).
+VIEWS = derived(
+    "views",
+    "views",
+    DEFAULT_VIEWS,
+    minimum=1,
+    metavar="K",
+    exclusive="views",
+    help="K views evenly spaced from 0 (left) to 1 (right)",
+)
 
 
 @dataclass(frozen=True)
-class OutputConfig:
+class OutputConfig(_Checked):
     """Where and how to write. ``path=None``: next to the first input (``<stem>_s2v...``).
 
     ``pack``: one of :data:`PACKS`; ``auto`` = the input's own packing for two views, a quilt
@@ -199,86 +354,160 @@ class OutputConfig:
     ``preview_every``: every Nth processed frame from the first (``None``: about 5 per run).
     """
 
+    TABLE: ClassVar[str] = "output"
+    TITLE: ClassVar[str] = "output"
+
     path: Path | None = None
-    pack: str = "auto"
-    export: tuple[str, ...] = ()
-    quilt_grid: tuple[int, int] | None = None
-    quilt: str | None = None
-    quilt_size: tuple[int, int] | None = None
-    quilt_fit: str = "pad"
-    preview: bool = False
-    preview_every: int | None = None
+    pack: str = setting(
+        "auto",
+        choices=PACKS,
+        help="sbs|hsbs|tab|htab: a stereo pair (exactly two positions); anaglyph: red-cyan (Dubois) "
+        "of two positions, to check depth on a plain screen; quilt: Looking Glass quilt "
+        "(view 0 bottom-left); separate: one video/image per view; frames: one image sequence "
+        "folder per view; none: no views (with --export)",
+        default_text="auto: see below",
+    )
+    export: tuple[str, ...] = setting(
+        (),
+        kind="names",
+        choices=EXPORTS,
+        metavar="LIST",
+        help="EXR per frame <name>.<frame:06d>.exr, comma-separated: disparity (disparityL/R.x,y), "
+        "confidence (confidence.L, mask.L), depth (depth.Z, needs --focal-px and --baseline)",
+    )
+    quilt_grid: tuple[int, int] | None = setting(
+        None,
+        kind="grid",
+        minimum=1,
+        metavar="COLSxROWS",
+        help="quilt grid",
+        default_text="the --quilt display's, else 45 -> 5x9, 48 -> 8x6, near-square",
+    )
+    quilt: str | None = setting(
+        None,
+        kind="str",
+        choices=tuple(sorted(DISPLAYS)),
+        help="Looking Glass display: its quilt grid, size and view aspect (manufacturer's figures); "
+        "views are rendered at their tile size: "
+        + "; ".join(f"{k} = {d.cols}x{d.rows} at {d.width}x{d.height}" for k, d in DISPLAYS.items()),
+    )
+    quilt_size: tuple[int, int] | None = setting(
+        None,
+        kind="grid",
+        minimum=16,
+        metavar="WxH",
+        help="quilt frame size in px (overrides the display's; views rendered at WxH / grid)",
+    )
+    quilt_fit: str = setting(
+        "pad",
+        choices=QUILT_FITS,
+        help="input aspect differs from the display's: pad (whole picture) or crop (fill)",
+    )
+    preview: bool = setting(
+        False,
+        help="also write preview PNGs (disparity and confidence with a px/0..1 colour bar, semi-dense "
+        "mask, views with their holes, a contact sheet) of a few frames into <output folder>/preview/ "
+        "(<name>_preview/ beside a single output file); the disparity colour scale is the search range",
+    )
+    preview_every: int | None = setting(
+        None,
+        kind="int",
+        minimum=1,
+        metavar="N",
+        help="preview the first frame and every Nth processed frame after it (implies --preview)",
+        default_text="about 5 previews per run, each frame of a run of up to 5 frames",
+    )
 
     def __post_init__(self) -> None:
         if self.path is not None:
             object.__setattr__(self, "path", Path(self.path))
-        if self.pack not in PACKS:
-            raise S2VError(f"unknown --pack {self.pack!r}; choose one of: {', '.join(PACKS)}")
-        bad = [e for e in self.export if e not in EXPORTS]
-        if bad:
-            raise S2VError(f"unknown --export {bad[0]!r}; choose from: {', '.join(EXPORTS)}")
-        if self.quilt_grid is not None and (len(self.quilt_grid) != 2 or min(self.quilt_grid) < 1):
-            raise S2VError(f"quilt grid must be COLSxROWS with both >= 1, got {self.quilt_grid}")
-        if self.quilt is not None and self.quilt not in DISPLAYS:
-            raise S2VError(f"unknown --quilt {self.quilt!r}; choose one of: {', '.join(DISPLAYS)}")
-        if self.quilt_size is not None and (len(self.quilt_size) != 2 or min(self.quilt_size) < 16):
-            raise S2VError(f"--quilt-size must be WxH with both >= 16, got {self.quilt_size}")
-        if self.quilt_fit not in QUILT_FITS:
-            raise S2VError(f"unknown --quilt-fit {self.quilt_fit!r}; choose one of: {', '.join(QUILT_FITS)}")
-        if self.preview_every is not None and self.preview_every < 1:
-            raise S2VError(f"--preview-every must be >= 1, got {self.preview_every}")
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
-class TemporalConfig:
-    """Temporal filter of the disparities (see :mod:`stereo2view.temporal`).
-
-    ``mode``: ``on``, ``off`` or ``auto`` (on for videos and frame folders, off for one pair).
-    ``memory``: cap of the accumulated history weight, in frames of confidence 1 (the steady-state
-    weight of a new, fully confident frame at a static pixel is ``1 / (1 + memory)``).
-    ``change``: intensity change (largest per RGB channel, ``[0, 1]`` units, after a
-    ``blur``-sigma Gaussian) at which a pixel counts as changed (its history weight falls as
-    ``exp(-(dI / change)^2 / 2)``).
-    ``jump``: disparity change (5x5 median), px, at which the history is also forgotten (0 = off:
-    on the generated benchmark it costs half the flicker reduction for no accuracy gain once the
-    change test is per colour channel).
-    ``cut``: mean intensity change above which the frame is a cut and the history is dropped.
-    ``flow``: motion-compensate the history with dense optical flow (for camera motion).
-    """
-
-    mode: str = "auto"
-    memory: float = 4.0
-    change: float = 0.03
-    jump: float = 0.0
-    cut: float = 0.12
-    blur: float = 1.0
-    flow: bool = False
-
-    def __post_init__(self) -> None:
-        if self.mode not in TEMPORAL_MODES:
-            raise S2VError(f"unknown --temporal {self.mode!r}; choose one of: {', '.join(TEMPORAL_MODES)}")
-        if not (self.memory >= 0 and self.change > 0 and self.cut > 0 and self.blur >= 0 and self.jump >= 0):
-            raise S2VError("temporal filter: memory, jump, blur must be >= 0, change and cut > 0")
-
-    def active_for(self, source_kind: str) -> bool:
-        """Whether the filter runs for a source of this kind (``auto``: every multi-frame source)."""
-        if self.mode == "auto":
-            return source_kind in ("video", "two_videos", "frames")
-        return self.mode == "on"
-
-
-@dataclass(frozen=True)
-class ResumeConfig:
+class ResumeConfig(_Checked):
     """Resumable runs: video outputs are written in ``segment_frames``-frame segments under
     ``<output>.parts/`` and joined by stream copy at the end; ``resume`` continues an
     interrupted run with the same settings (complete segments / frame files are kept)."""
 
-    resume: bool = False
-    segment_frames: int = DEFAULT_SEGMENT_FRAMES
+    TABLE: ClassVar[str] = "output"
 
-    def __post_init__(self) -> None:
-        if self.segment_frames < 1:
-            raise S2VError(f"--segment-frames must be >= 1, got {self.segment_frames}")
+    resume: bool = False
+    segment_frames: int = setting(
+        DEFAULT_SEGMENT_FRAMES,
+        minimum=1,
+        metavar="N",
+        help="video outputs are written in segments of N frames, joined by stream copy at the end "
+        "(the temporal filter restarts at each segment)",
+    )
+
+
+@dataclass(frozen=True)
+class CameraConfig(_Checked):
+    """Camera for ``depth`` export: ``Z = focal_px * baseline / (d - disparity_at_infinity)``."""
+
+    TABLE: ClassVar[str] = "camera"
+    TITLE: ClassVar[str] = "camera (for --export depth)"
+
+    focal_px: float | None = setting(
+        None, kind="float", minimum=0, strict=True, metavar="F", help="focal length in px at input resolution"
+    )
+    baseline: float | None = setting(
+        None,
+        kind="float",
+        minimum=0,
+        strict=True,
+        metavar="B",
+        help="camera baseline (depth comes out in its units)",
+    )
+    disparity_at_infinity: float = setting(
+        0.0, metavar="D", help="disparity of points at infinity, px (negative for converged 3D movies)"
+    )
+
+    @property
+    def complete(self) -> bool:
+        return self.focal_px is not None and self.baseline is not None
+
+
+_STAGES: tuple[type, ...] = (
+    InputConfig,
+    DisparityConfig,
+    TemporalConfig,
+    ViewsConfig,
+    OutputConfig,
+    ResumeConfig,
+    CameraConfig,
+)
+
+#: Every setting by flat key, in CLI/--help order: generated from the stage configs' fields
+#: (:func:`stereo2view.settings.setting`) plus the derived ``views``.
+SETTINGS: dict[str, Setting] = collect(
+    InputConfig, DisparityConfig, TemporalConfig, VIEWS, ViewsConfig, OutputConfig, ResumeConfig, CameraConfig
+)
+_FIELDS: dict[type, list[Setting]] = {
+    cls: [s for s in SETTINGS.values() if s.owner is cls] for cls in _STAGES
+}
+#: ``(table, name)`` of a preset -> the setting.
+BY_TABLE: dict[tuple[str, str], Setting] = {(s.table, s.name): s for s in SETTINGS.values()}
+
+
+def stage_titles() -> dict[str, str]:
+    """Preset table -> the title of its group of flags in ``--help``."""
+    return {c.TABLE: c.TITLE for c in reversed(_STAGES) if c.TITLE}  # type: ignore[attr-defined]
+
+
+#: The preset tables, in order.
+TABLES: tuple[str, ...] = tuple(dict.fromkeys(s.table for s in SETTINGS.values()))
+#: Settings that describe the same thing: setting one explicitly drops the others from a preset.
+EXCLUSIVE_GROUPS: tuple[frozenset[str], ...] = tuple(
+    frozenset(k for k, s in SETTINGS.items() if s.exclusive == g)
+    for g in dict.fromkeys(s.exclusive for s in SETTINGS.values() if s.exclusive)
+)
+#: --help text of the default range (the "400 px" follows from default_range's rule).
+DEFAULT_RANGE_TEXT = (
+    f"{DEFAULT_RANGE[0]:g}..{DEFAULT_RANGE[1]:g} px, narrowed to +-width/{NARROW_FACTOR} for eyes narrower "
+    f"than {NARROW_FACTOR * max(-DEFAULT_RANGE[0], DEFAULT_RANGE[1]):g} px"
+)
 
 
 @dataclass(frozen=True)
@@ -310,108 +539,6 @@ class PipelineConfig:
 # Settings: the flat namespace shared by presets (TOML) and the CLI
 
 
-def _float_pair(v: Any) -> tuple[float, float]:
-    if isinstance(v, str):
-        v = v.replace(",", " ").split()
-    vals = tuple(float(x) for x in v)
-    if len(vals) != 2:
-        raise ValueError("expected two numbers MIN MAX")
-    return vals  # type: ignore[return-value]
-
-
-def _range(v: Any) -> tuple[float, float] | str:
-    """``MIN MAX`` or ``"auto"`` (estimated from the input, see stereo2view.disparity.autorange)."""
-    if isinstance(v, str) and v.strip().lower() == "auto":
-        return "auto"
-    return _float_pair(v)
-
-
-def _floats(v: Any) -> tuple[float, ...]:
-    if isinstance(v, (int, float)):
-        return (float(v),)
-    if isinstance(v, str):
-        v = v.replace(",", " ").split()
-    return tuple(float(x) for x in v)
-
-
-def _names(v: Any) -> tuple[str, ...]:
-    if isinstance(v, str):
-        v = v.split(",")
-    return tuple(dict.fromkeys(str(x).strip().lower() for x in v if str(x).strip()))
-
-
-def _grid(v: Any) -> tuple[int, int]:
-    if isinstance(v, str):
-        v = v.lower().split("x")
-    vals = tuple(int(x) for x in v)
-    if len(vals) != 2:
-        raise ValueError("expected COLSxROWS")
-    return vals  # type: ignore[return-value]
-
-
-def _bool(v: Any) -> bool:
-    if isinstance(v, bool):
-        return v
-    raise ValueError("expected true or false")
-
-
-def _int(v: Any) -> int:
-    if isinstance(v, bool) or (isinstance(v, float) and not v.is_integer()):
-        raise ValueError("expected an integer")
-    return int(v)
-
-
-def _str(v: Any) -> str:
-    if not isinstance(v, str):
-        raise ValueError("expected a string")
-    return v
-
-
-def _opt_float(v: Any) -> float:
-    if isinstance(v, bool):
-        raise ValueError("expected a number")
-    return float(v)
-
-
-@dataclass(frozen=True)
-class Setting:
-    """One setting: preset table, value parser, CLI flag (for messages and listings)."""
-
-    table: str
-    parse: Any
-    flag: str
-
-
-#: Every key a preset may set (grouped in these TOML tables) and the CLI flag that sets it.
-SETTINGS: dict[str, Setting] = {
-    "layout": Setting("input", _str, "--layout"),
-    "swap_eyes": Setting("input", _bool, "--swap-eyes"),
-    "start": Setting("input", _int, "--start"),
-    "frames": Setting("input", _int, "--frames"),
-    "step": Setting("input", _int, "--step"),
-    "model": Setting("disparity", _str, "--model"),
-    "temporal": Setting("disparity", _str, "--temporal"),
-    "range": Setting("disparity", _range, "--range"),
-    "views": Setting("views", _int, "--views"),
-    "positions": Setting("views", _floats, "--positions"),
-    "pack": Setting("output", _str, "--pack"),
-    "export": Setting("output", _names, "--export"),
-    "quilt_grid": Setting("output", _grid, "--quilt-grid"),
-    "quilt": Setting("output", _str, "--quilt"),
-    "quilt_size": Setting("output", _grid, "--quilt-size"),
-    "quilt_fit": Setting("output", _str, "--quilt-fit"),
-    "preview": Setting("output", _bool, "--preview"),
-    "preview_every": Setting("output", _int, "--preview-every"),
-    "segment_frames": Setting("output", _int, "--segment-frames"),
-    "focal_px": Setting("camera", _opt_float, "--focal-px"),
-    "baseline": Setting("camera", _opt_float, "--baseline"),
-    "disparity_at_infinity": Setting("camera", _opt_float, "--disparity-at-infinity"),
-}
-
-#: Settings that describe the same thing: setting one explicitly drops the others from a preset.
-EXCLUSIVE_GROUPS: tuple[frozenset[str], ...] = (frozenset({"views", "positions"}),)
-
-
 def parse_setting(key: str, value: Any, origin: str = "setting") -> Any:
     """Validate and normalise one setting value; ``S2VError`` names ``origin`` and the key."""
     if key not in SETTINGS:
@@ -426,16 +553,19 @@ def merge_settings(*layers: Mapping[str, Any]) -> dict[str, Any]:
     """Merge setting layers, later layers winning (``defaults, preset, explicit``).
 
     A key set in a later layer also removes the keys of its :data:`EXCLUSIVE_GROUPS` set by
-    earlier layers (``--views 9`` over a preset with ``positions`` means 9 views).
+    earlier layers (``--views 9`` over a preset with ``positions`` means 9 views). Table values
+    (``options``) merge key by key.
     """
     merged: dict[str, Any] = {}
     for layer in layers:
-        for key in layer:
+        for key, value in layer.items():
             for group in EXCLUSIVE_GROUPS:
                 if key in group:
                     for other in group - {key}:
                         merged.pop(other, None)
-        merged.update(layer)
+            if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+                value = {**merged[key], **value}
+            merged[key] = value
     return merged
 
 
@@ -455,19 +585,7 @@ class Preset:
 
     def as_flags(self) -> str:
         """The settings written as the equivalent command-line flags."""
-        parts = []
-        for key, value in self.settings.items():
-            flag = SETTINGS[key].flag
-            if isinstance(value, bool):
-                parts.append(flag if value else "")
-            elif key == "export":
-                parts.append(f"{flag} {','.join(value)}")
-            elif key in ("quilt_grid", "quilt_size"):
-                parts.append(f"{flag} {value[0]}x{value[1]}")
-            elif isinstance(value, tuple):
-                parts.append(f"{flag} " + " ".join(f"{v:g}" for v in value))
-            else:
-                parts.append(f"{flag} {value}")
+        parts = [SETTINGS[key].to_text(value) for key, value in self.settings.items()]
         parts += [f"synthesis.{k}={v}" for k, v in self.synthesis.items()]
         return " ".join(p for p in parts if p)
 
@@ -482,9 +600,24 @@ def list_presets() -> list[Preset]:
     return [load_preset(n) for n in names]
 
 
+def _table_setting(table: str, name: str, origin: str) -> str:
+    """The flat key of ``[table] name``; ``S2VError`` for a key in the wrong table or unknown."""
+    s = BY_TABLE.get((table, name))
+    if s is not None:
+        return s.key
+    elsewhere = [t for (t, n) in BY_TABLE if n == name] or (
+        [SETTINGS[name].table] if name in SETTINGS else []
+    )
+    if elsewhere:
+        raise S2VError(f"{origin}: {name!r} belongs in [{elsewhere[0]}], not [{table}]")
+    raise S2VError(f"{origin}: unknown setting {name!r} in [{table}]; known: {', '.join(SETTINGS)}")
+
+
 def parse_preset(text: str, name: str, origin: str) -> Preset:
-    """Parse preset TOML ``text``. Keys go in the tables of :data:`SETTINGS` (or at top level);
-    ``description`` is free text; a ``[synthesis]`` table is passed to the synthesis stage."""
+    """Parse preset TOML ``text``. Keys go in the tables of :data:`SETTINGS` (``[input]``,
+    ``[disparity]`` with its ``[disparity.options]``, ``[temporal]``, ``[views]``, ``[output]``,
+    ``[camera]``) or at top level by flat key; ``description`` is free text; a ``[synthesis]``
+    table is passed to the synthesis stage."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -495,11 +628,9 @@ def parse_preset(text: str, name: str, origin: str) -> Preset:
         raise S2VError(f"{origin}: [synthesis] must be a table")
     flat: dict[str, Any] = {}
     for key, value in data.items():
-        if isinstance(value, dict):
+        if isinstance(value, dict) and key in TABLES:
             for sub, v in value.items():
-                if sub in SETTINGS and SETTINGS[sub].table != key:
-                    raise S2VError(f"{origin}: {sub!r} belongs in [{SETTINGS[sub].table}], not [{key}]")
-                flat[sub] = v
+                flat[_table_setting(key, sub, origin)] = v
         else:
             flat[key] = value
     settings = {k: parse_setting(k, v, origin) for k, v in flat.items()}
@@ -562,6 +693,12 @@ def build_config(
     )
 
 
+def _stage(cls: type, s: Mapping[str, Any], **fixed: Any) -> Any:
+    """An instance of the stage config ``cls`` from the settings ``s`` (defaults for the rest)."""
+    kw = {st.field: s[st.key] for st in _FIELDS[cls] if st.key in s}
+    return cls(**{**kw, **fixed})
+
+
 def config_from_settings(
     inputs: Iterable[str | Path],
     settings: Mapping[str, Any],
@@ -572,25 +709,15 @@ def config_from_settings(
 ) -> PipelineConfig:
     """Turn merged, parsed settings into the stage configs (defaults for missing keys).
 
-    With ``export`` set and no view settings (``views_implied=False``), no views are
-    synthesized (``pack = none``): the run only writes the EXRs.
+    The settings map onto their fields generically; what is derived is spelled out here:
+    ``range`` (``auto`` = ``None``), ``views`` (a count of positions), ``preview_every``
+    (implies ``preview``) and, with ``export`` set and no view settings (``views_implied=False``),
+    no views at all (``pack = none``): the run only writes the EXRs.
     """
     s = dict(settings)
-    inp = InputConfig(
-        paths=tuple(inputs),
-        layout=s.get("layout", "auto"),
-        swap_eyes=s.get("swap_eyes", False),
-        start=s.get("start", 0),
-        frames=s.get("frames"),
-        step=s.get("step", 1),
-    )
     drange = None  # no range, or "auto": estimated from the input by the pipeline
     if "range" in s and s["range"] != "auto":
-        try:
-            drange = DisparityRange(*s["range"])
-        except ValueError as e:
-            raise S2VError(f"--range: {e}") from None
-    disp = DisparityConfig(model=s.get("model", "sgbm"), range=drange)
+        drange = user_range(*s["range"])
     export = tuple(s.get("export", ()))
     pack = s.get("pack", "auto")
     if "positions" in s:
@@ -605,31 +732,21 @@ def config_from_settings(
         positions = evenly_spaced(DEFAULT_VIEWS)
     if pack == "none":
         positions = ()
-    cam = CameraConfig(
-        focal_px=s.get("focal_px"),
-        baseline=s.get("baseline"),
-        disparity_at_infinity=s.get("disparity_at_infinity", 0.0),
-    )
-    out = OutputConfig(
-        path=Path(output) if output else None,
-        pack=pack,
-        export=export,
-        quilt_grid=s.get("quilt_grid"),
-        quilt=s.get("quilt"),
-        quilt_size=s.get("quilt_size"),
-        quilt_fit=s.get("quilt_fit", "pad"),
-        preview=bool(s.get("preview", False)) or "preview_every" in s,  # --preview-every N implies it
-        preview_every=s.get("preview_every"),
-    )
     return PipelineConfig(
-        input=inp,
-        disparity=disp,
+        input=_stage(InputConfig, s, paths=tuple(inputs)),
+        disparity=_stage(DisparityConfig, s, range=drange),
         views=ViewsConfig(positions),
-        camera=cam,
-        output=out,
+        camera=_stage(CameraConfig, s),
+        output=_stage(
+            OutputConfig,
+            s,
+            path=Path(output) if output else None,
+            pack=pack,
+            preview=bool(s.get("preview", False)) or "preview_every" in s,
+        ),
         synthesis=synthesis_config(synthesis or {}),
-        temporal=TemporalConfig(mode=s.get("temporal", "auto")),
-        resume=ResumeConfig(resume=resume, segment_frames=s.get("segment_frames", DEFAULT_SEGMENT_FRAMES)),
+        temporal=_stage(TemporalConfig, s),
+        resume=_stage(ResumeConfig, s, resume=resume),
     )
 
 

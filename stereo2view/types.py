@@ -1,6 +1,6 @@
 """Typed values passed between the pipeline stages.
 
-Conventions (project-wide, see docs/conventions.md):
+Conventions (project-wide, see docs/architecture.md, "Conventions"):
 
 * Images are ``(H, W, C)`` ``float32`` arrays, RGB, values as stored in the source scaled to
   ``[0, 1]`` for integer inputs (8/16-bit) and kept as-is for float inputs (EXR). ``C`` is 3
@@ -16,6 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .errors import RangeError
 
 
 def check_image(img: np.ndarray, name: str = "image") -> None:
@@ -52,9 +54,10 @@ class DisparityRange:
         return self.dmax - self.dmin
 
     def check_fits(self, image_width: int) -> None:
-        """Raise ``ValueError`` if the range cannot be searched in an image this wide."""
+        """Raise :class:`~stereo2view.errors.RangeError` if the range cannot be searched in an
+        image this wide (a user-facing error: the range and the image are the user's)."""
         if max(abs(self.dmin), abs(self.dmax)) >= image_width:
-            raise ValueError(
+            raise RangeError(
                 f"disparity range {self.dmin:g}..{self.dmax:g} is wider than the image ({image_width} px)"
             )
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import cv2
@@ -27,7 +27,14 @@ from ..types import DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RangeEstimate", "match_disparities", "estimate_range", "fallback_range", "sample_pairs"]
+__all__ = [
+    "DEFAULT_RANGE",
+    "RangeEstimate",
+    "match_disparities",
+    "estimate_range",
+    "default_range",
+    "sample_selection",
+]
 
 #: Percentiles reported in :attr:`RangeEstimate.percentiles`.
 REPORTED_PERCENTILES = (0.5, 1.0, 5.0, 50.0, 95.0, 99.0, 99.5)
@@ -57,11 +64,26 @@ class RangeEstimate:
             return f"auto range: {self.range} px (fallback: {self.reason})"
         return f"auto range: {self.range} px from {self.n_matches} matches on {frames}"
 
+    def announce(self) -> None:
+        """Log the choice (info) on this module's logger, which the CLI always shows; a fallback
+        was already logged as a warning by :func:`estimate_range`."""
+        if not self.fallback:
+            log.info("%s", self.describe())
 
-def fallback_range(image_width: int, extent: float = 100.0) -> DisparityRange:
-    """``-extent..extent`` narrowed to ``+-W/4`` for narrow images (the fixed default of old)."""
-    limit = min(float(extent), float(max(1, image_width // 4)))
-    return DisparityRange(-limit, limit)
+
+#: The default search range (a 3D movie's signed range), used when the automatic range finds too
+#: few feature matches; :func:`default_range` narrows it for narrow images.
+DEFAULT_RANGE = (-100.0, 100.0)
+#: Images narrower than ``NARROW_FACTOR * 100`` px get ``+-W/NARROW_FACTOR`` instead.
+NARROW_FACTOR = 4
+
+
+def default_range(image_width: int) -> DisparityRange:
+    """:data:`DEFAULT_RANGE` narrowed to ``+-W/4`` for images narrower than 400 px (the one rule
+    for the default range: the fallback of ``--range auto`` and of ``eval``)."""
+    lo, hi = DEFAULT_RANGE
+    limit = float(max(1, image_width // NARROW_FACTOR))
+    return DisparityRange(max(lo, -limit), min(hi, limit))
 
 
 def _gray_u8(img: np.ndarray, scale: float) -> np.ndarray:
@@ -208,7 +230,7 @@ def estimate_range(
     margin, a fraction of the matched span plus pixels. ``p_low``/``p_high``: percentiles of the
     matched ``d`` taken as the span (robust to a few wrong matches). Fewer than ``min_matches``
     matches (textureless or black frames, no pairs) -> ``fallback`` (default
-    :func:`fallback_range` of the width) with ``fallback=True`` and a warning; never raises for
+    :func:`default_range` of the width) with ``fallback=True`` and a warning; never raises for
     such content.
     """
     ds: list[np.ndarray] = []
@@ -223,11 +245,11 @@ def estimate_range(
             used += 1
     d = np.concatenate(ds) if ds else np.zeros(0, np.float32)
     if width is None:
-        fb = fallback or DisparityRange(-100.0, 100.0)
+        fb = fallback or DisparityRange(*DEFAULT_RANGE)
         est = RangeEstimate(fb, 0, {}, 0, True, "no frames to match")
         log.warning("%s", est.describe())
         return est
-    fb = fallback or fallback_range(width)
+    fb = fallback or default_range(width)
     if d.size < min_matches:
         est = RangeEstimate(
             fb,
@@ -255,62 +277,20 @@ def estimate_range(
     return RangeEstimate(rng, int(d.size), _percentiles(d), used)
 
 
-def sample_pairs(
-    open_source: Callable[..., Iterable[StereoPair]],
+def sample_selection(
     frame_count: int | None,
     count: int = 5,
     is_video: bool = False,
     fps: float | None = None,
     max_video_seconds: float = 10.0,
-) -> list[StereoPair]:
-    """Up to ``count`` pairs spread over a selection of ``frame_count`` frames.
-
-    ``open_source(start=OFFSET, frames=N, step=STRIDE)`` must open the selection (offsets and
-    strides in selected frames) as an iterable context manager of pairs. Videos are decoded,
-    not seeked, so their samples are spread over the first ``max_video_seconds`` only.
-    """
+) -> tuple[int, int, int]:
+    """Where to take up to ``count`` pairs spread over a selection of ``frame_count`` frames:
+    ``(offset, count, stride)`` in selected frames (the caller opens that sub-selection and
+    passes the pairs to :func:`estimate_range`). Videos are decoded, not seeked, so their samples
+    are spread over the first ``max_video_seconds`` only."""
     n = frame_count if frame_count is not None else count
     if is_video:
         n = min(n, max(count, int(round((fps or 24.0) * max_video_seconds))))
     count = max(1, min(count, n))
     stride = max(1, n // count)
-    with open_source(start=stride // 2 if count > 1 else 0, frames=count, step=stride) as src:
-        return list(src)
-
-
-def ranges_union(ranges: Sequence[DisparityRange]) -> DisparityRange:
-    """The smallest range holding every range of ``ranges`` (non-empty)."""
-    return DisparityRange(min(r.dmin for r in ranges), max(r.dmax for r in ranges))
-
-
-def estimate_input_range(
-    inp,
-    info,
-    fallback: DisparityRange | None = None,
-    count: int = 5,
-    **options,
-) -> RangeEstimate:
-    """:func:`estimate_range` on ``count`` frames spread over an input's selection; logs the choice.
-
-    ``inp``: what selects the frames (``paths``, ``layout``, ``swap_eyes``, ``start``, ``step``,
-    e.g. a :class:`stereo2view.config.InputConfig`); ``info``: the opened source's
-    :class:`~stereo2view.io.source.SourceInfo`. ``options`` go to :func:`estimate_range`.
-    """
-    from ..io.source import open_stereo_source
-
-    def opener(start: int, frames: int, step: int):  # offsets/strides in selected frames
-        return open_stereo_source(
-            [str(p) for p in inp.paths],
-            layout=inp.layout,
-            swap_eyes=inp.swap_eyes,
-            start=inp.start + start * inp.step,
-            frames=frames,
-            step=inp.step * step,
-        )
-
-    fps = float(info.output_fps) if info.output_fps else None
-    pairs = sample_pairs(opener, info.frame_count, count, info.kind in ("video", "two_videos"), fps)
-    est = estimate_range(pairs, fallback=fallback, **options)
-    if not est.fallback:
-        log.info("%s", est.describe())
-    return est
+    return (stride // 2 if count > 1 else 0), count, stride

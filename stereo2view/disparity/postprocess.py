@@ -15,8 +15,6 @@ import logging
 import cv2
 import numpy as np
 
-from ..errors import S2VError
-
 logger = logging.getLogger(__name__)
 
 __all__ = ["lr_error", "lr_check", "fill_from_background", "confidence_from_lr"]
@@ -25,9 +23,9 @@ __all__ = ["lr_error", "lr_check", "fill_from_background", "confidence_from_lr"]
 def _check_pair(d_left: np.ndarray, d_right: np.ndarray) -> None:
     for name, m in (("d_left", d_left), ("d_right", d_right)):
         if not isinstance(m, np.ndarray) or m.ndim != 2:
-            raise S2VError(f"{name} must be an (H, W) array, got shape {getattr(m, 'shape', None)}")
+            raise ValueError(f"{name} must be an (H, W) array, got shape {getattr(m, 'shape', None)}")
     if d_left.shape != d_right.shape:
-        raise S2VError(f"d_left and d_right differ in shape: {d_left.shape} vs {d_right.shape}")
+        raise ValueError(f"d_left and d_right differ in shape: {d_left.shape} vs {d_right.shape}")
 
 
 def _lookup_error(d_ref: np.ndarray, d_other: np.ndarray, sign: float) -> np.ndarray:
@@ -82,7 +80,7 @@ def lr_check(d_left: np.ndarray, d_right: np.ndarray, tol: float = 1.0) -> tuple
         ``|d_right(x) - d_left(x + d_right(x))| <= tol``. Matches outside the image are invalid.
     """
     if not tol > 0:
-        raise S2VError(f"lr_check tolerance must be > 0, got {tol}")
+        raise ValueError(f"lr_check tolerance must be > 0, got {tol}")
     err_l, err_r = lr_error(d_left, d_right)
     return err_l <= tol, err_r <= tol
 
@@ -97,7 +95,7 @@ def confidence_from_lr(
     with range checks); confidence is 0 outside them.
     """
     if not tol > 0:
-        raise S2VError(f"confidence tolerance must be > 0, got {tol}")
+        raise ValueError(f"confidence tolerance must be > 0, got {tol}")
     err_l, err_r = lr_error(d_left, d_right)
     out = []
     for i, err in enumerate((err_l, err_r)):
@@ -107,7 +105,7 @@ def confidence_from_lr(
         if valid is not None:
             m = valid[i]
             if m.shape != err.shape or m.dtype != np.bool_:
-                raise S2VError(f"valid mask {i} must be bool {err.shape}, got {m.dtype} {m.shape}")
+                raise ValueError(f"valid mask {i} must be bool {err.shape}, got {m.dtype} {m.shape}")
             c[~m] = 0.0
         out.append(c.astype(np.float32))
     return out[0], out[1]
@@ -144,11 +142,11 @@ def fill_from_background(d: np.ndarray, valid: np.ndarray, median_ksize: int = 5
         all the map is 0 (a warning is logged). Valid pixels are returned unchanged.
     """
     if not isinstance(d, np.ndarray) or d.ndim != 2:
-        raise S2VError(f"disparity must be an (H, W) array, got shape {getattr(d, 'shape', None)}")
+        raise ValueError(f"disparity must be an (H, W) array, got shape {getattr(d, 'shape', None)}")
     if not isinstance(valid, np.ndarray) or valid.shape != d.shape or valid.dtype != np.bool_:
-        raise S2VError(f"valid mask must be a bool array of shape {d.shape}")
+        raise ValueError(f"valid mask must be a bool array of shape {d.shape}")
     if median_ksize not in (0, 1, 3, 5):
-        raise S2VError(f"median_ksize must be 0, 1, 3 or 5, got {median_ksize}")
+        raise ValueError(f"median_ksize must be 0, 1, 3 or 5, got {median_ksize}")
     src = d.astype(np.float64)
     valid = valid & np.isfinite(src)
     if valid.all():

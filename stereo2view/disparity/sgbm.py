@@ -162,10 +162,7 @@ class SGBMBackend:
         valid masks (finite, in range, passing the left-right check within ``lr_tol``) and a
         confidence in ``[0, 1]`` from the left-right disagreement.
         """
-        try:
-            drange.check_fits(pair.width)
-        except ValueError as exc:
-            raise S2VError(str(exc)) from None
+        drange.check_fits(pair.width)
         left, right = to_uint8(pair.left, pair.right)
         d_left, d_right = self._estimate_raw(left, right, drange)
         valid_l, valid_r = lr_check(d_left, d_right, tol=self.lr_tol)

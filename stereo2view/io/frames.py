@@ -31,6 +31,8 @@ from stereo2view.io._atomic import atomic_target
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "EYE_TAG",
+    "strip_eye_tag",
     "read_image",
     "write_image",
     "find_frames",
@@ -199,8 +201,14 @@ def write_spec_atomic(path: Path, spec: oiio.ImageSpec, data: np.ndarray, fmt: s
 # Frame folders
 
 _NUM_RE = re.compile(r"(\d+)")
-_LR_RE = re.compile(r"^(?P<key>.+?)[_.\-](?P<eye>[LR])$", re.IGNORECASE)
-_LEFTRIGHT_RE = re.compile(r"^(?P<key>.+?)[_.\-](?P<eye>left|right)$", re.IGNORECASE)
+#: An eye tag ending a file stem (``shot_L``, ``shot.right``, ``clip-l``): ``key`` and ``eye``.
+EYE_TAG = re.compile(r"^(?P<key>.+?)[_.\- ](?P<eye>l|r|left|right)$", re.IGNORECASE)
+
+
+def strip_eye_tag(stem: str) -> str:
+    """``stem`` without a trailing eye tag (``movie_L`` -> ``movie``; ``L`` stays ``L``)."""
+    m = EYE_TAG.match(stem)
+    return m["key"] if m else stem
 
 
 def natural_key(name: str) -> tuple:
@@ -237,10 +245,6 @@ def _images_in(folder: Path) -> list[Path]:
     return sorted(files, key=lambda f: natural_key(f.name))
 
 
-def _stem(p: Path) -> str:
-    return p.name[: -len(p.suffix)] if p.suffix else p.name
-
-
 def _pair_up(lefts: dict[str, Path], rights: dict[str, Path], where: Path) -> FrameSet:
     """Pair files with the same key; ``InputError`` naming the first unpaired file."""
     unpaired = sorted(
@@ -259,8 +263,8 @@ def _pair_up(lefts: dict[str, Path], rights: dict[str, Path], where: Path) -> Fr
 
 def _folder_key(p: Path, use_numbers: bool) -> str:
     if use_numbers:
-        return str(int(_NUM_RE.findall(_stem(p))[-1]))
-    return _stem(p)
+        return str(int(_NUM_RE.findall(p.stem)[-1]))
+    return p.stem
 
 
 def _subfolder(folder: Path, names: tuple[str, ...]) -> Path | None:
@@ -294,26 +298,26 @@ def find_frames(folder: str | os.PathLike[str]) -> FrameSet:
         lf, rf = _images_in(ldir), _images_in(rdir)
         if not lf and not rf:
             raise InputError(f"no images in {ldir} or {rdir}")
-        use_numbers = all(_NUM_RE.search(_stem(f)) for f in lf + rf)
+        use_numbers = all(_NUM_RE.search(f.stem) for f in lf + rf)
         lefts = {_folder_key(f, use_numbers): f for f in lf}
         rights = {_folder_key(f, use_numbers): f for f in rf}
         if len(lefts) != len(lf) or len(rights) != len(rf):
             use_numbers = False
-            lefts, rights = {_stem(f): f for f in lf}, {_stem(f): f for f in rf}
+            lefts, rights = {f.stem: f for f in lf}, {f.stem: f for f in rf}
         fs = _pair_up(lefts, rights, root)
         # Name frames after the left files rather than the pairing key.
-        return FrameSet("pairs", fs.items, [_stem(left) for left, _ in fs.items], root)
+        return FrameSet("pairs", fs.items, [left.stem for left, _ in fs.items], root)
 
     files = _images_in(root)
     if not files:
         raise InputError(f"no images found in {root}")
-    for pattern in (_LR_RE, _LEFTRIGHT_RE):
+    for short in (True, False):  # _L/_R tags first, then _left/_right
         lefts: dict[str, Path] = {}
         rights: dict[str, Path] = {}
         others: list[Path] = []
         for f in files:
-            m = pattern.match(_stem(f))
-            if m is None:
+            m = EYE_TAG.match(f.stem)
+            if m is None or (len(m["eye"]) == 1) != short:
                 others.append(f)
                 continue
             (lefts if m["eye"][0].lower() == "l" else rights)[m["key"]] = f
@@ -323,4 +327,4 @@ def find_frames(folder: str | os.PathLike[str]) -> FrameSet:
                     "%s: ignoring %d image(s) without an eye tag, e.g. %s", root, len(others), others[0].name
                 )
             return _pair_up(lefts, rights, root)
-    return FrameSet("packed", list(files), [_stem(f) for f in files], root)
+    return FrameSet("packed", list(files), [f.stem for f in files], root)

@@ -26,6 +26,7 @@ from stereo2view.errors import InputError
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "quilt_suffix",
     "Layout",
     "split_packed",
     "pack_pair",
@@ -138,9 +139,7 @@ ANAGLYPH_MATRICES: dict[str, np.ndarray] = {
     )
     / np.float32(65536),
     "color": np.array([[1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]], np.float32),
-    "half": np.array(
-        [[0.299, 0.587, 0.114, 0, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]], np.float32
-    ),
+    "half": np.array([[0.299, 0.587, 0.114, 0, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]], np.float32),
     "gray": np.array(
         [[0.299, 0.587, 0.114, 0, 0, 0], [0, 0, 0, 0.299, 0.587, 0.114], [0, 0, 0, 0.299, 0.587, 0.114]],
         np.float32,
@@ -203,7 +202,13 @@ def quilt(views: Sequence[np.ndarray], cols: int, rows: int) -> tuple[np.ndarray
         r, c = divmod(i, cols)
         y = (rows - 1 - r) * h  # row 0 is the bottom row
         out[y : y + h, c * w : (c + 1) * w] = v
-    return out, f"_qs{cols}x{rows}a{w / h:.4g}"
+    return out, quilt_suffix(cols, rows, w, h)
+
+
+def quilt_suffix(cols: int, rows: int, view_width: int, view_height: int) -> str:
+    """The name tag Looking Glass software reads: ``_qs{cols}x{rows}a{aspect:.4g}``, ``aspect``
+    the width / height of one view as displayed."""
+    return f"_qs{cols}x{rows}a{view_width / view_height:.4g}"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -394,7 +394,7 @@ def _open_single(
         raise InputError(f"start frame {start} is past the end of a single-image input")
     first = item[0] if isinstance(item, tuple) else item
     return _open_stills(
-        kind, [item], [0], [_stem(first)], kind == "packed_image", layout, swap_eyes, None, first.stem, 0, 1
+        kind, [item], [0], [first.stem], kind == "packed_image", layout, swap_eyes, None, first.stem, 0, 1
     )
 
 
@@ -498,7 +498,3 @@ def _open_stills(
 
 def _is_auto(layout: str | Layout) -> bool:
     return str(getattr(layout, "value", layout)).lower() == "auto"
-
-
-def _stem(p: Path) -> str:
-    return p.name[: -len(p.suffix)] if p.suffix else p.name

@@ -26,6 +26,7 @@ import numpy as np
 
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
+from stereo2view.io.mux import AudioCopier, ffmpeg_message, muxer_for
 
 log = logging.getLogger(__name__)
 
@@ -81,17 +82,13 @@ class VideoFrame(NamedTuple):
     time: float | None
 
 
-def _ff_msg(e: BaseException) -> str:
-    return " ".join(str(getattr(e, "strerror", None) or e).split())
-
-
 def _open_input(path: Path) -> av.container.InputContainer:
     if not path.is_file():
         raise InputError(f"video not found: {path}")
     try:
         container = av.open(str(path), mode="r")
     except (av.error.FFmpegError, OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot open video {path}: {_ff_msg(e)}") from e
+        raise InputError(f"cannot open video {path}: {ffmpeg_message(e)}") from e
     if not container.streams.video:
         container.close()
         raise InputError(f"{path} has no video stream")
@@ -200,7 +197,7 @@ class VideoReader:
             for frame in container.decode(stream):
                 return frame
         except (av.error.FFmpegError, OSError) as e:
-            raise InputError(f"cannot decode video {self.path}: {_ff_msg(e)}") from e
+            raise InputError(f"cannot decode video {self.path}: {ffmpeg_message(e)}") from e
         raise InputError(f"{self.path}: no decodable video frames")
 
     def _to_rgb(self, frame: av.VideoFrame) -> np.ndarray:
@@ -235,7 +232,7 @@ class VideoReader:
                 if count is not None and produced >= count:
                     return
         except (av.error.FFmpegError, OSError) as e:
-            raise InputError(f"{self.path}: decoding failed after frame {index}: {_ff_msg(e)}") from e
+            raise InputError(f"{self.path}: decoding failed after frame {index}: {ffmpeg_message(e)}") from e
         finally:
             container.close()
 
@@ -254,49 +251,6 @@ class VideoReader:
 
 # ---------------------------------------------------------------------------------------------
 # Writing
-
-_MUXERS = {
-    ".mp4": "mp4",
-    ".m4v": "mp4",
-    ".mov": "mov",
-    ".mkv": "matroska",
-    ".mk3d": "matroska",
-    ".avi": "avi",
-}
-# Audio codecs each muxer takes by packet copy; anything else is re-encoded to AAC.
-_COPYABLE_AUDIO = {
-    "mp4": {"aac", "mp3", "alac", "ac3", "eac3", "opus", "flac"},
-    "mov": {
-        "aac",
-        "mp3",
-        "alac",
-        "ac3",
-        "eac3",
-        "pcm_s16le",
-        "pcm_s16be",
-        "pcm_s24le",
-        "pcm_s24be",
-        "pcm_f32le",
-    },
-    "matroska": {
-        "aac",
-        "mp3",
-        "mp2",
-        "ac3",
-        "eac3",
-        "dts",
-        "truehd",
-        "flac",
-        "opus",
-        "vorbis",
-        "alac",
-        "pcm_s16le",
-        "pcm_s24le",
-        "pcm_s32le",
-        "pcm_f32le",
-    },
-    "avi": {"mp3", "ac3", "mp2", "pcm_s16le"},
-}
 
 
 def _encoder_available(name: str) -> bool:
@@ -346,9 +300,7 @@ class VideoWriter:
         metadata: dict[str, str] | None = None,
     ) -> None:
         self.path = Path(path)
-        ext = self.path.suffix.lower()
-        if ext not in _MUXERS:
-            raise OutputError(f"cannot write video {self.path}: use one of {', '.join(sorted(_MUXERS))}")
+        self._format = muxer_for(self.path)
         if width < 1 or height < 1:
             raise OutputError(f"invalid video size {width}x{height}")
         try:
@@ -358,7 +310,6 @@ class VideoWriter:
         if self.fps <= 0:
             raise OutputError(f"invalid frame rate {fps!r}")
         self.width, self.height = int(width), int(height)
-        self._format = _MUXERS[ext]
         try:
             fmt = av.VideoFormat(pix_fmt)
         except (ValueError, av.error.FFmpegError) as e:
@@ -390,14 +341,14 @@ class VideoWriter:
         try:
             self._out = av.open(str(self._tmp), mode="w", format=self._format)
         except (av.error.FFmpegError, OSError) as e:
-            raise OutputError(f"cannot write video {self.path}: {_ff_msg(e)}") from e
+            raise OutputError(f"cannot write video {self.path}: {ffmpeg_message(e)}") from e
         try:
             for k, v in (metadata or {}).items():
                 self._out.metadata[str(k)] = str(v)
             self._vstream = self._add_video_stream(codec, crf, pix_fmt, preset)
-            self._audio: _AudioCopier | None = None
+            self._audio: AudioCopier | None = None
             if self.audio_source is not None:
-                self._audio = _AudioCopier(self.audio_source, self._out, self._format, self.audio_start)
+                self._audio = AudioCopier(self.audio_source, self._out, self._format, self.audio_start)
         except BaseException:
             self._discard()
             raise
@@ -412,7 +363,7 @@ class VideoWriter:
         try:
             stream = self._out.add_stream(name, rate=self.fps)
         except (av.error.FFmpegError, ValueError) as e:
-            raise OutputError(f"cannot encode {self.path.name} with {name}: {_ff_msg(e)}") from e
+            raise OutputError(f"cannot encode {self.path.name} with {name}: {ffmpeg_message(e)}") from e
         stream.width, stream.height = self.out_width, self.out_height
         stream.pix_fmt = pix_fmt
         if name in ("libx264", "libx265"):
@@ -454,7 +405,7 @@ class VideoWriter:
             if self._audio is not None:
                 self._audio.mux_until(float(self.frames_written / self.fps))
         except (av.error.FFmpegError, OSError) as e:
-            raise OutputError(f"cannot write video {self.path}: {_ff_msg(e)}") from e
+            raise OutputError(f"cannot write video {self.path}: {ffmpeg_message(e)}") from e
 
     # -- finishing -------------------------------------------------------------------------
     def close(self) -> None:
@@ -471,7 +422,7 @@ class VideoWriter:
             self._out.close()
         except (av.error.FFmpegError, OSError) as e:
             self._discard()
-            raise OutputError(f"cannot write video {self.path}: {_ff_msg(e)}") from e
+            raise OutputError(f"cannot write video {self.path}: {ffmpeg_message(e)}") from e
         except BaseException:
             self._discard()
             raise
@@ -504,118 +455,3 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
-
-
-class _AudioCopier:
-    """Copy (or re-encode to AAC) the first audio stream of ``source`` into ``out``, in step with the video.
-
-    Audio times are shifted by ``-start`` s; packets/frames ending before ``start`` are skipped and
-    those starting at or after the video's end are dropped.
-    """
-
-    def __init__(self, source: Path, out: av.container.OutputContainer, fmt: str, start: float) -> None:
-        self.source = source
-        self.start = start
-        self._in = _open_audio(source)
-        self._ist = self._in.streams.audio[0]
-        self._copy = self._ist.codec_context.name in _COPYABLE_AUDIO.get(fmt, set())
-        self._done = False
-        try:
-            if self._copy:
-                self._ost = out.add_stream_from_template(self._ist)
-            else:
-                rate = self._ist.codec_context.sample_rate or 48000
-                rate = (
-                    rate if rate in (8000, 16000, 22050, 24000, 32000, 44100, 48000, 88200, 96000) else 48000
-                )
-                self._ost = out.add_stream("aac", rate=rate)
-                layout = self._ist.codec_context.layout
-                channels = layout.nb_channels if layout is not None else 2
-                self._ost.layout = "mono" if channels == 1 else "stereo"
-                self._resampler = av.AudioResampler(format="fltp", layout=self._ost.layout, rate=rate)
-                self._samples = 0
-                log.info("re-encoding %s audio from %s to AAC", self._ist.codec_context.name, source.name)
-        except (av.error.FFmpegError, ValueError) as e:
-            self.close()
-            raise OutputError(f"cannot add the audio of {source.name}: {_ff_msg(e)}") from e
-        self._tb = Fraction(self._ist.time_base)
-        self._offset = round(Fraction(start) / self._tb) + (self._ist.start_time or 0)  # in source time_base
-        self._pending: av.Packet | None = None
-        self._packets = self._in.demux(self._ist)
-
-    def _next_packet(self) -> av.Packet | None:
-        if self._pending is not None:
-            p, self._pending = self._pending, None
-            return p
-        for p in self._packets:
-            if p.dts is None and p.pts is None:
-                continue  # the demuxer's empty flush packet
-            return p
-        return None
-
-    def mux_until(self, t_end: float, final: bool = False) -> None:
-        """Mux audio with output time ``< t_end`` s; with ``final`` drop the rest."""
-        if self._done:
-            return
-        out = self._ost.container
-        while True:
-            p = self._next_packet()
-            if p is None:
-                break
-            ts = p.pts if p.pts is not None else p.dts
-            rel = ts - self._offset  # output time, source time_base units
-            dur = p.duration or 0
-            if rel + dur <= 0 and rel < 0:
-                continue  # ends before the span starts
-            if float(rel * self._tb) >= t_end:
-                if not final:
-                    self._pending = p
-                break
-            if self._copy:
-                p.pts = rel if p.pts is not None else None
-                p.dts = (p.dts - self._offset) if p.dts is not None else None
-                p.stream = self._ost
-                out.mux(p)
-            else:
-                self._encode(p)
-        if final:
-            if not self._copy:
-                for packet in self._ost.encode(None):
-                    out.mux(packet)
-            self._done = True
-
-    def _encode(self, packet: av.Packet) -> None:
-        out = self._ost.container
-        for frame in self._ist.codec_context.decode(packet):
-            for rf in self._resampler.resample(frame):
-                rf.pts = self._samples
-                rf.time_base = Fraction(1, rf.sample_rate)
-                self._samples += rf.samples
-                for q in self._ost.encode(rf):
-                    out.mux(q)
-
-    def finish(self, video_duration: float) -> None:
-        """Mux the remaining audio up to the video's end and flush."""
-        try:
-            self.mux_until(video_duration, final=True)
-        finally:
-            self.close()
-
-    def close(self) -> None:
-        try:
-            self._in.close()
-        except (av.error.FFmpegError, AttributeError):
-            pass
-
-
-def _open_audio(path: Path) -> av.container.InputContainer:
-    if not path.is_file():
-        raise OutputError(f"audio source not found: {path}")
-    try:
-        container = av.open(str(path), mode="r")
-    except (av.error.FFmpegError, OSError) as e:
-        raise OutputError(f"cannot read the audio of {path}: {_ff_msg(e)}") from e
-    if not container.streams.audio:
-        container.close()
-        raise OutputError(f"{path} has no audio stream")
-    return container

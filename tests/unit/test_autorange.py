@@ -10,7 +10,7 @@ import pytest
 from stereo2view.config import build_config
 from stereo2view.disparity.autorange import (
     estimate_range,
-    fallback_range,
+    default_range,
     match_disparities,
     range_with_margin,
 )
@@ -57,7 +57,7 @@ def test_too_few_matches_falls_back_with_a_warning(caplog):
     flat = np.full((64, 96, 3), 0.5, np.float32)
     with caplog.at_level(logging.WARNING, logger="stereo2view.disparity.autorange"):
         est = estimate_range([StereoPair(flat, flat.copy())])
-    assert est.fallback and est.range == fallback_range(96) == DisparityRange(-24, 24)
+    assert est.fallback and est.range == default_range(96) == DisparityRange(-24, 24)
     assert "fallback" in est.describe() and "only 0 feature matches" in est.reason
     assert any("fallback" in r.getMessage() for r in caplog.records)
     custom = DisparityRange(-5, 50)

@@ -116,7 +116,7 @@ def test_signed_and_positive_ranges_accepted():
         ({"pack": "sbs"}, "exactly two"),
         ({"pack": "hsbs", "positions": (0.5,)}, "exactly two"),
         ({"pack": "bogus"}, "unknown --pack"),
-        ({"layout": "xyz"}, "unknown layout"),
+        ({"layout": "xyz"}, "unknown --layout"),
         ({"export": "disparity,normals"}, "unknown --export"),
         ({"export": "depth"}, "focal-px"),
         ({"export": "depth", "focal_px": 1000}, "baseline"),

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from stereo2view.disparity.postprocess import confidence_from_lr, fill_from_background, lr_check
-from stereo2view.errors import S2VError
 
 NAN = np.nan
 
@@ -44,9 +43,9 @@ def test_lr_check_subpixel_lookup_is_linear():
 
 
 def test_lr_check_rejects_bad_input():
-    with pytest.raises(S2VError):
+    with pytest.raises(ValueError):
         lr_check(np.zeros((2, 3), np.float32), np.zeros((2, 4), np.float32))
-    with pytest.raises(S2VError):
+    with pytest.raises(ValueError):
         lr_check(np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float32), tol=0)
 
 

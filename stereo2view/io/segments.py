@@ -10,16 +10,13 @@ folder is removed. Image sequence / EXR folders get a hidden ``.s2v_resume.json`
 settings hash; with ``--resume`` a frame file is skipped when it exists and its header has the
 expected size (files are only ever renamed into place complete, so a header check suffices).
 
-A run started without ``resume`` wipes stale parts and rewrites every frame (today's behaviour);
-with ``resume`` and a manifest whose settings hash differs it refuses with a one-line
-:class:`~stereo2view.errors.S2VError`.
+A run started without ``resume`` wipes stale parts and rewrites every frame; with ``resume`` and a
+manifest whose settings hash differs it refuses with a one-line :class:`~stereo2view.errors.S2VError`.
+The settings hash itself is the caller's (:func:`stereo2view.sinks.settings_hash`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import hashlib
 import json
 import logging
 import shutil
@@ -30,33 +27,18 @@ from typing import Any
 import av
 import OpenImageIO as oiio
 
-from . import __version__
-from .config import PipelineConfig
-from .errors import OutputError, S2VError
-from .io._atomic import commit, discard, prepare_parent, temp_path
-from .io.source import SourceInfo
-from .io.video import _MUXERS, VideoWriter, _AudioCopier, _ff_msg
+from stereo2view.errors import OutputError, S2VError
+from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
+from stereo2view.io.mux import join_segments
+from stereo2view.io.source import SourceInfo
+from stereo2view.io.video import VideoWriter
 
 log = logging.getLogger(__name__)
 
-__all__ = ["settings_hash", "SegmentedVideo", "FrameFolderState", "join_segments", "parts_dir"]
+__all__ = ["SegmentedVideo", "FrameFolderState", "parts_dir"]
 
 MANIFEST = "manifest.json"
 FOLDER_MANIFEST = ".s2v_resume.json"
-
-
-def settings_hash(cfg: PipelineConfig, info: SourceInfo, extra: str = "") -> str:
-    """sha256 (16 hex) of everything that shapes the output frames: the whole config but the
-    ``resume`` flag, the input files' sizes, the source description, the package version and
-    ``extra`` (the searched range, which ``--range auto`` chooses at run time)."""
-    d = dataclasses.asdict(cfg)
-    d["resume"].pop("resume", None)
-    for k in ("preview", "preview_every"):  # previews do not change the outputs
-        d["output"].pop(k, None)
-    sizes = [p.stat().st_size if p.is_file() else None for p in map(Path, cfg.input.paths)]
-    src = (info.kind, info.eye_width, info.eye_height, str(info.fps), info.frame_count, str(info.layout))
-    blob = json.dumps([d, sizes, src, __version__, extra], sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def parts_dir(path: Path) -> Path:
@@ -208,72 +190,6 @@ class SegmentedVideo:
         n = join_segments(files, self.path, self.fps, self.info.audio_source, self.info.audio_start)
         shutil.rmtree(self.dir, ignore_errors=True)
         log.info("wrote %s: %d frames at %s fps from %d segment(s)", self.path, n, self.fps, len(files))
-
-
-def join_segments(
-    segments: list[Path],
-    path: Path,
-    fps: Fraction,
-    audio_source: Path | None = None,
-    audio_start: float = 0.0,
-) -> int:
-    """Remux ``segments`` (same codec and size, each starting at time 0) one after the other into
-    ``path`` by packet copy, timestamps shifted by the frames before; copy the audio of
-    ``audio_source`` from ``audio_start`` s, cut at the joined video's end. Returns the frame count.
-    Atomic: a temporary file renamed onto ``path``. Raises ``OutputError``."""
-    path = Path(path)
-    fmt = _MUXERS.get(path.suffix.lower())
-    if fmt is None:
-        raise OutputError(f"cannot write video {path}: use one of {', '.join(sorted(_MUXERS))}")
-    prepare_parent(path)
-    tmp = temp_path(path)
-    frame_tb = Fraction(1) / Fraction(fps)
-    out = av.open(str(tmp), mode="w", format=fmt)
-    audio = None
-    try:
-        with av.open(str(segments[0])) as first:
-            ost = out.add_stream_from_template(first.streams.video[0])
-        if audio_source is not None:
-            audio = _AudioCopier(Path(audio_source), out, fmt, audio_start)
-        offset = 0  # frames before the current segment
-        for seg in segments:
-            with av.open(str(seg)) as c:
-                ist = c.streams.video[0]
-                tb = Fraction(ist.time_base)
-                count = 0
-                for pkt in c.demux(ist):
-                    if pkt.size == 0:
-                        continue  # the demuxer's flush packet
-                    pkt.pts = None if pkt.pts is None else round(pkt.pts * tb / frame_tb) + offset
-                    pkt.dts = None if pkt.dts is None else round(pkt.dts * tb / frame_tb) + offset
-                    pkt.duration = 1
-                    pkt.time_base = frame_tb
-                    pkt.stream = ost
-                    out.mux(pkt)
-                    count += 1
-                    if audio is not None and pkt.dts is not None:
-                        audio.mux_until(float((pkt.dts + 1) * frame_tb))
-            offset += count
-        if audio is not None:
-            audio.finish(float(offset * frame_tb))
-            audio = None
-        out.close()
-    except (av.error.FFmpegError, OSError) as e:
-        _drop(out, audio, tmp)
-        raise OutputError(f"cannot join the segments into {path}: {_ff_msg(e)}") from e
-    except BaseException:
-        _drop(out, audio, tmp)
-        raise
-    commit(tmp, path)
-    return offset
-
-
-def _drop(out, audio, tmp: Path) -> None:
-    if audio is not None:
-        audio.close()
-    with contextlib.suppress(Exception):
-        out.close()
-    discard(tmp)
 
 
 class FrameFolderState:
