@@ -30,12 +30,13 @@ demo: venv
 	@echo "  motorcycle_SBS_s2v_qs3x2a1.333.mp4  5 views as a Looking Glass quilt"
 	@echo "  exr/motorcycle_SBS.NNNNNN.exr       disparityL/R, confidence.L, mask.L per frame"
 
-test: venv
-	$(BIN)/ruff check .
+test: lint
 	$(BIN)/python -m pytest -q
 
 lint: venv
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/python -m mypy
 
 # docs/images/*.png and docs/gallery.md, regenerated from the embedded sample and ../shared dev data
 # (skipped when absent); rerun after the backends or their weights change.

@@ -52,12 +52,16 @@ def _scene(work: Path, model: str, name: str, lp: Path, rp: Path, gt: np.ndarray
     write_image(d / "v_L.png", left)
     write_image(d / "v_R.png", right)
     lo, hi = 0 - shift, 96 - shift
-    _cli(d / "v_L.png", d / "v_R.png", "--model", model, "--range", lo, hi, "--export", "disparity",
-         "-o", d)
+    _cli(d / "v_L.png", d / "v_R.png", "--model", model, "--range", lo, hi, "--export", "disparity", "-o", d)
     ch, _ = read_exr(d / "v.000000.exr")
     m = disparity_metrics(-ch["disparityL.x"] + shift, gt)
-    return {"scene": name, "shift": shift, "range": f"{lo}..{hi}", "epe": round(m["epe"], 3),
-            "bad2": round(m["bad2"], 2)}
+    return {
+        "scene": name,
+        "shift": shift,
+        "range": f"{lo}..{hi}",
+        "epe": round(m["epe"], 3),
+        "bad2": round(m["bad2"], 2),
+    }
 
 
 def main() -> None:
@@ -75,24 +79,48 @@ def main() -> None:
         for s in (0, 40):
             rows.append(_scene(work, a.model, sc.name, sc / "view1.png", sc / "view5.png", gt, s))
         out = work / f"{sc.name}_v3.png"
-        _cli(sc / "view1.png", sc / "view5.png", "--model", a.model, "--range", 0, 96, "--positions", 0.5,
-             "-o", out)
+        _cli(
+            sc / "view1.png",
+            sc / "view5.png",
+            "--model",
+            a.model,
+            "--range",
+            0,
+            96,
+            "--positions",
+            0.5,
+            "-o",
+            out,
+        )
         psnrs[sc.name] = round(psnr(read_image(out)[0], read_image(sc / "view3.png")[0]), 2)
     moto = a.data / "skimage_motorcycle"
     z = np.load(moto / "motorcycle_disp.npz")
     gt = z[z.files[0]].astype(np.float32)
     for s in (0, 30):
-        rows.append(_scene(work, a.model, "motorcycle", moto / "motorcycle_left.png",
-                           moto / "motorcycle_right.png", gt, s))
+        rows.append(
+            _scene(
+                work,
+                a.model,
+                "motorcycle",
+                moto / "motorcycle_left.png",
+                moto / "motorcycle_right.png",
+                gt,
+                s,
+            )
+        )
     summary = {}
     for label, shifted in (("m2006_unshifted", False), ("m2006_shifted", True)):
         sel = [r for r in rows if r["scene"] != "motorcycle" and bool(r["shift"]) == shifted]
-        summary[label] = {"epe": round(float(np.mean([r["epe"] for r in sel])), 3),
-                          "bad2": round(float(np.mean([r["bad2"] for r in sel])), 2)}
+        summary[label] = {
+            "epe": round(float(np.mean([r["epe"] for r in sel])), 3),
+            "bad2": round(float(np.mean([r["bad2"] for r in sel])), 2),
+        }
     summary["view3_psnr_mean"] = round(float(np.mean(list(psnrs.values()))), 2)
     for r in rows:
-        print(f"{r['scene']:11s} shift {r['shift']:3d} range {r['range']:>8s}  EPE {r['epe']:6.3f}  "
-              f"bad-2 {r['bad2']:6.2f} %")
+        print(
+            f"{r['scene']:11s} shift {r['shift']:3d} range {r['range']:>8s}  EPE {r['epe']:6.3f}  "
+            f"bad-2 {r['bad2']:6.2f} %"
+        )
     print(json.dumps({"model": a.model, "rows": rows, "view3_psnr": psnrs, "summary": summary}, indent=2))
 
 

@@ -1,6 +1,6 @@
 """Throughput of the procedural scene generator (one process, one core), as used in training.
 
-    python benchmarks/scene_generator.py --scenes 64 --size 192 384
+python benchmarks/scene_generator.py --scenes 64 --size 192 384
 """
 
 from __future__ import annotations
@@ -32,9 +32,19 @@ def main() -> None:
     for i in range(batches):
         make_batch(np.random.default_rng([0, i]), pool, 8, cfg)
     dt = time.perf_counter() - t0
-    print(json.dumps({"textures": len(pool), "pool_load_s": round(t_pool, 2), "size": list(a.size),
-                      "scenes": batches * 8, "scenes_per_s": round(batches * 8 / dt, 2),
-                      "ms_per_scene": round(1000 * dt / (batches * 8), 1)}, indent=2))
+    print(
+        json.dumps(
+            {
+                "textures": len(pool),
+                "pool_load_s": round(t_pool, 2),
+                "size": list(a.size),
+                "scenes": batches * 8,
+                "scenes_per_s": round(batches * 8 / dt, 2),
+                "ms_per_scene": round(1000 * dt / (batches * 8), 1),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

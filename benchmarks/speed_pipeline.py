@@ -32,8 +32,10 @@ def make_clip(path: Path, n: int) -> Path:
     right = _shift_right(cv2.resize(right, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC), 80)
     x0 = np.linspace(80, left.shape[1] - 1920, n).astype(int)
     y0 = (left.shape[0] - 1080) // 2
-    frames = (np.concatenate([left[y0 : y0 + 1080, x : x + 1920], right[y0 : y0 + 1080, x : x + 1920]], 1)
-              for x in x0)
+    frames = (
+        np.concatenate([left[y0 : y0 + 1080, x : x + 1920], right[y0 : y0 + 1080, x : x + 1920]], 1)
+        for x in x0
+    )
     write_sbs_video(path, frames, crf=18)
     return path
 
@@ -61,14 +63,26 @@ def main() -> None:
     n = a.frames
     video = next(p for p in res.outputs if p.suffix in {".mp4", ".mkv", ".mov"})
     reader = VideoReader(video)
-    print(json.dumps({
-        "clip": str(clip), "frames": n, "model": a.model, "preset": a.preset, "range": list(a.range),
-        "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
-        "seconds_per_frame": {k: round(v / n, 3) for k, v in res.seconds.items()},
-        "wall_per_frame_s": round(wall / n, 3), "frames_per_s": round(n / wall, 3),
-        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "output": str(video), "output_frames": reader.frame_count, "output_has_audio": reader.has_audio,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "clip": str(clip),
+                "frames": n,
+                "model": a.model,
+                "preset": a.preset,
+                "range": list(a.range),
+                "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
+                "seconds_per_frame": {k: round(v / n, 3) for k, v in res.seconds.items()},
+                "wall_per_frame_s": round(wall / n, 3),
+                "frames_per_s": round(n / wall, 3),
+                "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                "output": str(video),
+                "output_frames": reader.frame_count,
+                "output_has_audio": reader.has_audio,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

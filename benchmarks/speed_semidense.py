@@ -62,8 +62,9 @@ def main() -> None:
             d = kmax - kmin + 1
             rows = max(1, int((64 << 20) // (fl.shape[-1] * d * 4 * 6)))
             for y in range(0, fl.shape[2], rows):
-                cl, cr = cost_volumes(fl[:, :, y : y + rows], fr[:, :, y : y + rows], kmin, kmax, scale,
-                                      math.ceil(w / 4))
+                cl, cr = cost_volumes(
+                    fl[:, :, y : y + rows], fr[:, :, y : y + rows], kmin, kmax, scale, math.ceil(w / 4)
+                )
                 regress(cl, kmin)
                 regress(cr, kmin)
 
@@ -74,7 +75,9 @@ def main() -> None:
     valid = raw["valid_left"]
     err = np.abs(raw["d_left"] - gt)
     out = {
-        "size": [w, h], "range": [drange.dmin, drange.dmax], "threads": torch.get_num_threads(),
+        "size": [w, h],
+        "range": [drange.dmin, drange.dmax],
+        "threads": torch.get_num_threads(),
         "semidense": {
             "version": sd.version,
             "features_both_views_s": round(t_feat, 3),

@@ -65,7 +65,13 @@ def frame() -> tuple[StereoPair, Disparity, str]:
     pair = StereoPair(np.ascontiguousarray(views[0]), np.ascontiguousarray(views[1]))
     ones, valid = np.ones((H, W), np.float32), np.ones((H, W), bool)
     disp = Disparity(
-        dl.astype(np.float32), dr.astype(np.float32), ones, valid, ones, valid, DisparityRange(-200, 200),
+        dl.astype(np.float32),
+        dr.astype(np.float32),
+        ones,
+        valid,
+        ones,
+        valid,
+        DisparityRange(-200, 200),
         "gt",
     )
     return pair, disp, source
@@ -104,8 +110,11 @@ def main(argv: list[str] | None = None) -> int:
     from stereo2view.synthesis.views import synthesize_views
 
     pair, disp, source = frame()
-    result: dict = {"size": f"{W}x{H}", "input": source, "positions": {k: [round(p, 4) for p in v]
-                                                                     for k, v in POSITIONS.items()}}
+    result: dict = {
+        "size": f"{W}x{H}",
+        "input": source,
+        "positions": {k: [round(p, 4) for p in v] for k, v in POSITIONS.items()},
+    }
     result["after"] = time_views(synthesize_views, pair, disp, args.repeat)
     if args.baseline:
         sys.path.insert(0, str(args.baseline))

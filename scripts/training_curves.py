@@ -1,6 +1,6 @@
 """Plot a training run's loss terms and synthetic validation metrics (for the model card).
 
-    python scripts/training_curves.py runs/semidense docs/images/semidense_training.png
+python scripts/training_curves.py runs/semidense docs/images/semidense_training.png
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def main(run: Path, out: Path) -> None:
     steps = log["step"]
     for key, label in (("dvr_l", "l_dvr"), ("ur_l", "l_ur"), ("trr_l", "l_trr"), ("total", "total")):
         y = _smooth(log[key])
-        axes[0].plot(steps[len(steps) - len(y):], y, label=label)
+        axes[0].plot(steps[len(steps) - len(y) :], y, label=label)
     axes[0].set_xlabel("step")
     axes[0].set_ylabel("loss (left view, 50-step mean)")
     axes[0].legend()

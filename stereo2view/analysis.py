@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from threading import Event
 
@@ -43,7 +43,7 @@ import numpy as np
 
 from .disparity.autorange import coarse_dense_disparities, match_disparities, range_with_margin
 from .errors import Cancelled, S2VError
-from .types import DisparityRange, StereoPair
+from .types import StereoPair
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +130,7 @@ class AnalysisReport:
     overall: ShotStats
     samples: list[FrameStats]
     options: AnalysisOptions
-    histogram: tuple[list[float], list[int]] = ((), ())  # bin edges (px), counts, all samples
+    histogram: tuple[Sequence[float], Sequence[int]] = ((), ())  # bin edges (px), counts, all samples
     cut_distances: list[tuple[int, float]] = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -510,9 +510,3 @@ def plot_report(report: AnalysisReport, width: int = 1200) -> np.ndarray:
                     if fs:
                         ax.polyline([a for a, _ in fs], [b for _, b in fs], col)
     return c
-
-
-def report_range(report: AnalysisReport) -> DisparityRange | None:
-    """The overall suggested range as a :class:`DisparityRange` (``None`` without values)."""
-    r = report.overall.suggested_range
-    return DisparityRange(*r) if r else None

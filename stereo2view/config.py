@@ -695,7 +695,7 @@ def build_config(
 
 def _stage(cls: type, s: Mapping[str, Any], **fixed: Any) -> Any:
     """An instance of the stage config ``cls`` from the settings ``s`` (defaults for the rest)."""
-    kw = {st.field: s[st.key] for st in _FIELDS[cls] if st.key in s}
+    kw: dict[str, Any] = {st.field: s[st.key] for st in _FIELDS[cls] if st.field and st.key in s}
     return cls(**{**kw, **fixed})
 
 

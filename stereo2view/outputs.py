@@ -209,9 +209,12 @@ def _stream_specs(cfg: PipelineConfig, info: SourceInfo, pack: str) -> list[tupl
         ]
     if pack in ("separate", "frames"):
         digits = len(str(n - 1))
+
+        def view(k: int) -> Compose:
+            return lambda vs: show(vs[k].image)
+
         return [
-            (f"_view{i:0{digits}d}", lambda vs, k=i: show(vs[k].image), f"view {i} (position {p:g})")
-            for i, p in enumerate(positions)
+            (f"_view{i:0{digits}d}", view(i), f"view {i} (position {p:g})") for i, p in enumerate(positions)
         ]
     return []
 
@@ -325,11 +328,11 @@ class Sink(Protocol):
 
     stage: str
 
-    def __enter__(self) -> Sink: ...
+    def __enter__(self) -> object: ...
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> bool | None: ...
+    ) -> None: ...
 
     def done(self, p: int) -> bool: ...
 

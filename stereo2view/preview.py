@@ -391,12 +391,12 @@ def _tint(image: np.ndarray, mask: np.ndarray, grey_rest: bool, strength: float 
     if mask.shape != rgb.shape[:2]:
         raise ValueError(f"mask shape {mask.shape} does not match the image {rgb.shape[:2]}")
     if grey_rest:
-        grey = rgb @ np.float32([0.299, 0.587, 0.114])  # (H, W)
+        grey = rgb @ np.float32([0.299, 0.587, 0.114])  # type: ignore[arg-type]  # (H, W)
         rgb = np.repeat(grey[:, :, None], 3, 2)
     if mask.any():
         base = rgb[mask]  # (N, 3)
         shade = base.mean(axis=1, keepdims=True) / 255.0  # (N, 1)
-        rgb[mask] = (1 - strength) * base + strength * np.float32(FILLED_RGB) * (0.45 + 0.55 * shade)
+        rgb[mask] = (1 - strength) * base + strength * np.float32(FILLED_RGB) * (0.45 + 0.55 * shade)  # type: ignore[arg-type]
     return (rgb + 0.5).astype(np.uint8)
 
 

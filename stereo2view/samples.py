@@ -120,7 +120,7 @@ def write_sbs_video(
     container = av.open(str(path), "w")
     try:
         vs = container.add_stream(codec, rate=fps)
-        vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"
+        vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"  # type: ignore[union-attr]
         if codec == "libx264":
             vs.options = {"crf": str(crf), "preset": "veryfast"}
         if stereo_mode:
@@ -133,9 +133,9 @@ def write_sbs_video(
             vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")
             vf.pts = i
             vf.time_base = Fraction(1, fps)
-            for pkt in vs.encode(vf):
+            for pkt in vs.encode(vf):  # type: ignore[arg-type, union-attr]
                 container.mux(pkt)
-        for pkt in vs.encode():
+        for pkt in vs.encode():  # type: ignore[union-attr]
             container.mux(pkt)
         if a_s is not None:
             rate, n = 48000, int(48000 * len(frames) / fps)

@@ -61,8 +61,8 @@ class _Base:
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> bool | None:
-        return False
+    ) -> None:
+        return None
 
 
 class VideoSink(_Base):
@@ -85,12 +85,11 @@ class VideoSink(_Base):
             codec=stream.codec,
         )
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.video.finish()
         else:
             self.video.abort()
-        return False
 
     def done(self, p: int) -> bool:
         return self.video.done(p)
@@ -119,10 +118,9 @@ class ImageSink(_Base):
             _mkdir(stream.path)
             self.state = FrameFolderState(stream.path, fingerprint, cfg.resume.resume)
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None and self.state is not None:
             self.state.finish()
-        return False
 
     def _path(self, p: int) -> Path:
         path = self.stream.path
@@ -152,10 +150,9 @@ class ExrSink(_Base):
         _mkdir(self.dir)
         self.state = FrameFolderState(self.dir, fingerprint, cfg.resume.resume)
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.state.finish()
-        return False
 
     def _path(self, p: int) -> Path:
         return self.dir / f"{frame_name(self.plan.exr_name, self.info.start + p * self.info.step)}.exr"
@@ -224,14 +221,19 @@ def open_sinks(
     """One entered sink per output of ``plan`` (streams, then EXRs, then previews); ``stack``
     closes them (finishing on success, discarding the unfinished on an exception)."""
     sinks: list[Sink] = []
+
+    def add(sink: Sink) -> None:
+        stack.enter_context(sink)  # type: ignore[arg-type]  # a Sink is a context manager
+        sinks.append(sink)
+
     for s in plan.streams:
         size = s.frame_size(info, n_views)
         if s.kind == "video":
-            sinks.append(stack.enter_context(VideoSink(s, info, size, cfg, fingerprint)))
+            add(VideoSink(s, info, size, cfg, fingerprint))
         else:
-            sinks.append(stack.enter_context(ImageSink(s, plan, info, size, cfg, fingerprint)))
+            add(ImageSink(s, plan, info, size, cfg, fingerprint))
     if plan.exr_dir is not None:
-        sinks.append(stack.enter_context(ExrSink(plan, cfg, info, fingerprint)))
+        add(ExrSink(plan, cfg, info, fingerprint))
     if plan.preview_dir is not None:
-        sinks.append(stack.enter_context(PreviewSink(plan, cfg, info.frame_count)))
+        add(PreviewSink(plan, cfg, info.frame_count))
     return sinks

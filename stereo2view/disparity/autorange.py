@@ -122,7 +122,7 @@ def _detect(orb: cv2.ORB, gray: np.ndarray, tiles: tuple[int, int], per_tile: in
                 kps.append(cv2.KeyPoint(k.pt[0] + ax0, k.pt[1] + ay0, k.size, k.angle, k.response, k.octave))
     if not kps:
         return [], None
-    kps, desc = orb.compute(gray, kps)
+    kps, desc = orb.compute(gray, kps)  # type: ignore[assignment]
     for k in kps:  # back to frame coordinates
         k.pt = (k.pt[0] - border, k.pt[1] - border)
     return kps, desc
@@ -152,7 +152,7 @@ def match_disparities(
     cols = max(1, min(8, round(gw / 120)))
     rows = max(1, min(6, round(gh / 120)))
     per_tile = max(8, features // (cols * rows))
-    orb = cv2.ORB_create(
+    orb = cv2.ORB_create(  # type: ignore[attr-defined]
         nfeatures=features, scaleFactor=1.2, nlevels=4, edgeThreshold=8, patchSize=31, fastThreshold=7
     )
     kl, dl = _detect(orb, gl, (cols, rows), per_tile)

@@ -157,7 +157,7 @@ def fill_from_background(d: np.ndarray, valid: np.ndarray, median_ksize: int = 5
     out = _fill_rows(src, valid)
     empty_rows = ~valid.any(axis=1)
     if empty_rows.any():
-        col_valid = np.broadcast_to(~empty_rows[:, None], d.shape)
+        col_valid = np.broadcast_to(~empty_rows[:, None], d.shape)  # type: ignore[index]
         out = _fill_rows(out.T, np.ascontiguousarray(col_valid.T)).T
     out = out.astype(np.float32)
     if median_ksize > 1:

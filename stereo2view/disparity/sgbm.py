@@ -114,7 +114,7 @@ class SGBMBackend:
         # matches landing there are invalidated below anyway.
         canvas_ref = cv2.copyMakeBorder(ref, 0, 0, a, wc - a - w, cv2.BORDER_REPLICATE)
         canvas_oth = cv2.copyMakeBorder(other, 0, 0, b, wc - b - w, cv2.BORDER_REPLICATE)
-        matcher = cv2.StereoSGBM_create(
+        matcher = cv2.StereoSGBM_create(  # type: ignore[attr-defined]
             minDisparity=0,
             numDisparities=n,
             blockSize=self.block_size,
@@ -166,7 +166,7 @@ class SGBMBackend:
         left, right = to_uint8(pair.left, pair.right)
         d_left, d_right = self._estimate_raw(left, right, drange)
         valid_l, valid_r = lr_check(d_left, d_right, tol=self.lr_tol)
-        conf_l, conf_r = confidence_from_lr(d_left, d_right, (valid_l, valid_r), tol=self.lr_tol)
+        conf_l, conf_r = confidence_from_lr(d_left, d_right, (valid_l, valid_r), tol=self.lr_tol)  # type: ignore[arg-type]
         logger.debug(
             "sgbm frame %d: %.1f%% left / %.1f%% right valid",
             pair.index,

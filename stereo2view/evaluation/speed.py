@@ -42,7 +42,7 @@ def _texture(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
     for octave in range(2, 8):
         cells = 2**octave
         small = rng.random((max(2, h * cells // w), cells, 3), dtype=np.float32)
-        tex += cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) / (1.5 ** (8 - octave))
+        tex += cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) / (1.5 ** (8 - octave))  # type: ignore[arg-type]
     tex -= tex.min()
     return tex / max(float(tex.max()), 1e-6)
 
@@ -79,7 +79,7 @@ def synthetic_pair(
     gt = np.zeros((height, width), np.float32)
     for p in (0.0, 1.0):
         img = np.zeros((height, width, 3), np.float32)
-        for (d, rect), tex in zip(layers, textures, strict=True):
+        for (d, rect), tex in zip(layers, textures, strict=True):  # type: ignore[assignment]
             xl = xs + p * d  # (H, W) left-view column of each pixel of view p on this layer
             if rect is None:
                 vis = np.ones((height, width), bool)
@@ -88,7 +88,7 @@ def synthetic_pair(
             col = cv2.remap(tex, xl + pad, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
             img[vis] = col[vis]
             if p == 0.0:
-                gt[vis] = d[vis]
+                gt[vis] = d[vis]  # type: ignore[index]
         views.append(img)
     return StereoPair(views[0], views[1]), gt
 

@@ -76,7 +76,7 @@ def _texture(rng: np.random.Generator, h: int, w: int, contrast: float) -> np.nd
     t = np.zeros((h, w, 3), np.float32)
     for sigma, amp in ((0.8, 0.35), (2.5, 0.35), (7.0, 0.3)):
         n = rng.standard_normal((h, w, 3)).astype(np.float32)
-        n = cv2.GaussianBlur(n, (0, 0), sigma)
+        n = cv2.GaussianBlur(n, (0, 0), sigma)  # type: ignore[assignment]
         t += amp * n / (n.std() + 1e-6)
     base = rng.uniform(0.3, 0.7, 3).astype(np.float32)
     return np.clip(base + 0.12 * contrast * t, 0, 1)

@@ -58,7 +58,8 @@ def write_disparity_exr(
     ``channels``: subset of ``{"disparity", "confidence", "depth"}`` (see the module docstring
     for the channel names and signs). ``depth``: ``(H, W)`` array, required with ``"depth"``.
     Header attributes: ``stereo2view/range`` (``"dmin..dmax"`` px), ``stereo2view/backend``,
-    ``stereo2view/version`` (the producing backend's version, else the package version),
+    ``stereo2view/version`` (the stereo2view package version), ``stereo2view/backend_version``
+    (the producing backend's version, e.g. OpenCV's or the weights', when it has one),
     ``stereo2view/convention`` and every ``metadata`` item (as strings). Written to a temporary
     file and renamed. Raises ``OutputError`` for bad arguments or an unwritable path.
     """
@@ -95,9 +96,11 @@ def write_disparity_exr(
     header = {
         "stereo2view/range": str(disparity.range),
         "stereo2view/backend": disparity.backend,
-        "stereo2view/version": disparity.version or _version(),
+        "stereo2view/version": _version(),
         "stereo2view/convention": CONVENTION,
     }
+    if disparity.version:
+        header["stereo2view/backend_version"] = disparity.version
     header.update({str(k): str(v) for k, v in (metadata or {}).items()})
     for k, v in header.items():
         spec.attribute(k, v)

@@ -129,7 +129,7 @@ def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.dtype]:
     img = np.ascontiguousarray(_to_rgb(pixels, tuple(spec.channelnames)), dtype=np.float32)
     dtype = _READ_DTYPES.get(base, np.dtype(np.float32))
     log.debug("read %s: %dx%d, %d channel(s), %s", p.name, spec.width, spec.height, spec.nchannels, base)
-    return img, dtype
+    return img, dtype  # type: ignore[return-value]
 
 
 def _quantise(img: np.ndarray, dtype: np.dtype) -> np.ndarray:
@@ -312,8 +312,7 @@ def find_frames(folder: str | os.PathLike[str]) -> FrameSet:
     if not files:
         raise InputError(f"no images found in {root}")
     for short in (True, False):  # _L/_R tags first, then _left/_right
-        lefts: dict[str, Path] = {}
-        rights: dict[str, Path] = {}
+        lefts, rights = {}, {}
         others: list[Path] = []
         for f in files:
             m = EYE_TAG.match(f.stem)

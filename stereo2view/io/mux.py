@@ -179,7 +179,7 @@ class AudioCopier:
         except (av.error.FFmpegError, ValueError) as e:
             self.close()
             raise OutputError(f"cannot add the audio of {source.name}: {ffmpeg_message(e)}") from e
-        self._tb = Fraction(self._ist.time_base)
+        self._tb = Fraction(self._ist.time_base)  # type: ignore[arg-type]
         self._offset = round(Fraction(start) / self._tb) + (self._ist.start_time or 0)  # in source time_base
         self._pending: av.Packet | None = None
         self._packets = self._in.demux(self._ist)
@@ -204,7 +204,7 @@ class AudioCopier:
             if p is None:
                 break
             ts = p.pts if p.pts is not None else p.dts
-            rel = ts - self._offset  # output time, source time_base units
+            rel = ts - self._offset  # type: ignore[operator]  # output time, source time_base units
             dur = p.duration or 0
             if rel + dur <= 0 and rel < 0:
                 continue  # ends before the span starts
@@ -216,13 +216,13 @@ class AudioCopier:
                 p.pts = rel if p.pts is not None else None
                 p.dts = (p.dts - self._offset) if p.dts is not None else None
                 p.stream = self._ost
-                out.mux(p)
+                out.mux(p)  # type: ignore[attr-defined]
             else:
                 self._encode(p)
         if final:
             if not self._copy:
                 for packet in self._ost.encode(None):
-                    out.mux(packet)
+                    out.mux(packet)  # type: ignore[attr-defined]
             self._done = True
 
     def _encode(self, packet: av.Packet) -> None:
@@ -233,7 +233,7 @@ class AudioCopier:
                 rf.time_base = Fraction(1, rf.sample_rate)
                 self._samples += rf.samples
                 for q in self._ost.encode(rf):
-                    out.mux(q)
+                    out.mux(q)  # type: ignore[attr-defined]
 
     def finish(self, video_duration: float) -> None:
         """Mux the remaining audio up to the video's end and flush."""

@@ -152,6 +152,7 @@ class SegmentedVideo:
             self._writer = VideoWriter(
                 self.dir / f"seg_{k:05d}{self.path.suffix}", self.fps, *self.size, codec=self.codec
             )
+        assert self._writer is not None
         self._writer.write(img)
 
     def _close_segment(self) -> None:

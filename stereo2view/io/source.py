@@ -350,12 +350,12 @@ def _open_two_videos(
                     return
                 if a is None or b is None:
                     longer, shorter = (rpath, lpath) if a is None else (lpath, rpath)
-                    at = (b or a).index
+                    at = (b or a).index  # type: ignore[union-attr]
                     raise InputError(f"{shorter.name} ended before {longer.name} (at source frame {at})")
                 yield StereoPair(a.image, b.image, index=a.index, dtype=info.dtype, time=a.time)
         finally:
-            lit.close()
-            rit.close()
+            lit.close()  # type: ignore[attr-defined]
+            rit.close()  # type: ignore[attr-defined]
 
     return StereoSource(info, iterate, [lr.close, rr.close])
 
@@ -433,10 +433,10 @@ def _open_stills(
         item: Path | tuple[Path, Path], decoded: tuple[np.ndarray, np.dtype] | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.dtype]:
         if packed:
-            img, dt = decoded if decoded is not None else read_image(item)
-            left, right = _split(img, lay, swap, Path(item))
+            img, dt = decoded if decoded is not None else read_image(item)  # type: ignore[arg-type]
+            left, right = _split(img, lay, swap, Path(item))  # type: ignore[arg-type]
             return left, right, dt
-        lp, rp = item if not swap_eyes else (item[1], item[0])
+        lp, rp = item if not swap_eyes else (item[1], item[0])  # type: ignore[index, misc]
         left, ldt = read_image(lp)
         right, rdt = read_image(rp)
         if left.shape != right.shape:

@@ -78,7 +78,7 @@ class VideoFrame(NamedTuple):
     """One decoded frame: ``image`` ``(H, W, 3)`` float32 RGB, source ``index``, ``time`` in s."""
 
     image: np.ndarray
-    index: int
+    index: int  # type: ignore[assignment]
     time: float | None
 
 
@@ -149,8 +149,8 @@ class VideoReader:
             rate = stream.average_rate or stream.guessed_rate or stream.base_rate
             if not rate:
                 log.warning("%s: no frame rate in the stream; assuming 25 fps", self.path.name)
-                rate = 25
-            self.fps = Fraction(rate)
+                rate = 25  # type: ignore[assignment]
+            self.fps = Fraction(rate)  # type: ignore[arg-type]
             self.time_base = Fraction(stream.time_base) if stream.time_base else Fraction(1, 90000)
             self.duration = self._duration(container, stream)
             self.frame_count = self._frame_count(stream)
@@ -364,15 +364,15 @@ class VideoWriter:
             stream = self._out.add_stream(name, rate=self.fps)
         except (av.error.FFmpegError, ValueError) as e:
             raise OutputError(f"cannot encode {self.path.name} with {name}: {ffmpeg_message(e)}") from e
-        stream.width, stream.height = self.out_width, self.out_height
-        stream.pix_fmt = pix_fmt
+        stream.width, stream.height = self.out_width, self.out_height  # type: ignore[union-attr]
+        stream.pix_fmt = pix_fmt  # type: ignore[union-attr]
         if name in ("libx264", "libx265"):
             stream.options = {"crf": str(crf), "preset": preset}
         elif name == "mpeg4":
-            stream.codec_context.qscale = 3
+            stream.codec_context.qscale = 3  # type: ignore[assignment]
             stream.options = {"qscale": "3"}
         self._codec = name
-        return stream
+        return stream  # type: ignore[return-value]
 
     # -- frames ----------------------------------------------------------------------------
     def write(self, img: np.ndarray) -> None:
@@ -437,8 +437,9 @@ class VideoWriter:
 
     def _discard(self) -> None:
         self._closed = True
-        if getattr(self, "_audio", None) is not None:
-            self._audio.close()
+        audio = getattr(self, "_audio", None)
+        if audio is not None:
+            audio.close()
         try:
             self._out.close()
         except Exception as e:  # the file is being thrown away; report nothing but the cause

@@ -30,8 +30,18 @@ def test_analyze_detects_the_cut_and_writes_the_report(tmp_path):
     rep = json.loads(r.stdout)
     assert rep["cuts"] == [SHOT]
     assert [(s["start"], s["end"]) for s in rep["shots"]] == [(0, SHOT - 1), (SHOT, 2 * SHOT - 1)]
-    for key in ("input", "eye_width", "frames_decoded", "frames_sampled", "suggested_range",
-                "comfort_positions", "overall", "shots", "samples", "rule"):
+    for key in (
+        "input",
+        "eye_width",
+        "frames_decoded",
+        "frames_sampled",
+        "suggested_range",
+        "comfort_positions",
+        "overall",
+        "shots",
+        "samples",
+        "rule",
+    ):
         assert key in rep
     shot = rep["shots"][0]
     for key in ("disparity_px", "disparity_pct", "suggested_range", "behind_pct", "front_pct"):

@@ -11,8 +11,18 @@ from stereo2view.io.exr import read_exr
 
 
 def _run(cli, media, tmp_path, *extra):
-    r = cli(media["pair_left"], media["pair_right"], "--model", "semidense", *extra,
-            "--export", "disparity,confidence", "-o", tmp_path, "-q")
+    r = cli(
+        media["pair_left"],
+        media["pair_right"],
+        "--model",
+        "semidense",
+        *extra,
+        "--export",
+        "disparity,confidence",
+        "-o",
+        tmp_path,
+        "-q",
+    )
     assert r.rc == 0, r.stderr
     ch, header = read_exr(tmp_path / "pair.000000.exr")
     return ch, header

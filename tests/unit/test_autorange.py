@@ -9,8 +9,8 @@ import pytest
 
 from stereo2view.config import build_config
 from stereo2view.disparity.autorange import (
-    estimate_range,
     default_range,
+    estimate_range,
     match_disparities,
     range_with_margin,
 )

@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 
+import stereo2view
 from stereo2view.errors import OutputError
 from stereo2view.io.exr import CONVENTION, depth_from_disparity, read_exr, write_disparity_exr
 from stereo2view.types import Disparity, DisparityRange
@@ -47,7 +48,8 @@ def test_round_trip_by_channel_name(tmp_path):
     assert all(v.dtype == np.float32 and v.shape == (5, 7) for v in ch.values())
     assert header["stereo2view/range"] == "-24..24"
     assert header["stereo2view/backend"] == "sgbm"
-    assert header["stereo2view/version"] == "v1"
+    assert header["stereo2view/version"] == stereo2view.__version__
+    assert header["stereo2view/backend_version"] == "v1"
     assert header["stereo2view/convention"] == CONVENTION
     assert header["source"] == "clip.mkv" and header["frame"] == "3"
     assert str(header["compression"]).lower().startswith("zip")
