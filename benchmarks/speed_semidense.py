@@ -22,7 +22,7 @@ import torch
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.learned import _to_tensor
 from stereo2view.disparity.model.semidense import candidate_range, cost_volumes, regress
-from stereo2view.evaluation.speed import synthetic_pair
+from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
 
 

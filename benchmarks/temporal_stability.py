@@ -1,7 +1,7 @@
 """Temporal stability of the disparity (and the middle view) before/after the temporal filter.
 
 Two clips: the generated moving-layers sequence with exact signed GT
-(:func:`stereo2view.evaluation.temporal.moving_layers_sequence`, static camera, sensor noise) and
+(:func:`stereo2view.synthetic.moving_layers_sequence`, static camera, sensor noise) and
 the first frames of a real SBS clip (default ../shared/data/dev/sbs3d/MaryOculus.mp4, downscaled).
 For each backend and filter setting it prints flicker (mean |d_t - d_{t-1}| px at static pixels,
 see :mod:`stereo2view.evaluation.temporal`), EPE / bad-2 against GT (generated clip), and the
@@ -26,12 +26,12 @@ from stereo2view.disparity.base import create_backend
 from stereo2view.evaluation.temporal import (
     accuracy,
     flicker,
-    moving_layers_sequence,
     static_mask_from_gt,
     static_mask_from_images,
 )
 from stereo2view.io.source import open_stereo_source
 from stereo2view.synthesis.views import synthesize_views
+from stereo2view.synthetic import moving_layers_sequence
 from stereo2view.temporal import TemporalFilter
 from stereo2view.types import DisparityRange, StereoPair
 

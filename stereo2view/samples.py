@@ -5,8 +5,7 @@
   window over both views, with the right view shifted by ``shift`` px so the disparities are
   signed (``d' = d - shift``, e.g. ``7..60 -> -23..+30`` for ``shift = 30``), plus a generated
   AAC audio track. The ground truth is saved beside it (:class:`SampleTruth`).
-* :func:`layered_scene` renders a tiny fronto-parallel scene (textured background plane and a
-  nearer rectangle) with exact integer signed disparities, for tests.
+* the generated scenes for tests live in :mod:`stereo2view.synthetic`.
 * :func:`write_sbs_video` muxes frames (and optionally a sine-tone AAC track) into a video.
 
 Convention: ``d = x_L - x_R`` in px, referenced to the left view; ``inf`` = unknown.
@@ -33,7 +32,6 @@ __all__ = [
     "make_motorcycle_clip",
     "make_motorcycle_pair",
     "load_truth",
-    "layered_scene",
     "write_sbs_video",
 ]
 
@@ -234,53 +232,6 @@ def make_motorcycle_pair(out_dir: str | Path, shift: int = 0, scale: int = 1) ->
     h, w = disp.shape
     SampleTruth(disp.astype(np.float32), np.array([0]), 0, w, h, shift).save(paths[2])
     return paths
-
-
-def _texture(rng: np.random.Generator, h: int, w: int, blur: float = 1.0) -> np.ndarray:
-    import cv2
-
-    t = rng.random((h, w, 3), dtype=np.float32)
-    return np.clip(cv2.GaussianBlur(t, (0, 0), blur), 0, 1)
-
-
-def layered_scene(
-    width: int = 96,
-    height: int = 64,
-    d_back: int = -6,
-    d_front: int = 8,
-    rect: Sequence[int] | None = None,
-    seed: int = 0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A background plane at ``d_back`` and a nearer rectangle at ``d_front`` (integers, px).
-
-    ``rect = (x, y, w, h)`` of the rectangle in the left view (default: the central third).
-    Returns ``(left, right, gt_left)``: float32 RGB ``(H, W, 3)`` in ``[0, 1]`` and the exact
-    left-referenced disparity ``(H, W)`` float32 (``d = x_L - x_R``, so the rectangle appears
-    ``d_front`` px further left in the right view).
-    """
-    if d_front <= d_back:
-        raise S2VError("the rectangle must be nearer than the background: d_front > d_back")
-    rng = np.random.default_rng(seed)
-    pad = max(abs(d_back), abs(d_front)) + 2
-    back = _texture(rng, height, width + 2 * pad)  # background texture over u in [-pad, W + pad)
-    front = _texture(rng, height, width + 2 * pad, blur=0.7) * 0.8 + 0.1
-    x, y, rw, rh = rect if rect is not None else (width // 3, height // 3, width // 3, height // 3)
-    xs = np.arange(width)
-    in_rows = np.zeros(height, bool)
-    in_rows[y : y + rh] = True
-
-    def render(offset_back: int, offset_front: int) -> tuple[np.ndarray, np.ndarray]:
-        u_front = xs + offset_front  # left-view x of the rectangle surface seen at this pixel
-        on_front = (u_front >= x) & (u_front < x + rw)
-        img = back[:, xs + offset_back + pad].copy()
-        mask = in_rows[:, None] & on_front[None, :]
-        img[mask] = front[:, u_front.clip(-pad, width + pad - 1) + pad][mask]
-        return img, mask
-
-    left, mask_l = render(0, 0)
-    right, _ = render(d_back, d_front)  # right(xR) shows the surface at xL = xR + d
-    gt = np.where(mask_l, np.float32(d_front), np.float32(d_back)).astype(np.float32)
-    return left.astype(np.float32), right.astype(np.float32), gt
 
 
 def score_exports(

@@ -25,72 +25,15 @@ import tracemalloc
 from collections.abc import Mapping
 from typing import Any
 
-import cv2
 import numpy as np
 
 from ..errors import S2VError
-from ..types import DisparityRange, StereoPair
+from ..synthetic import synthetic_pair
+from ..types import DisparityRange
 from .disparity_eval import create_backends
 from .metrics import disparity_metrics
 
 log = logging.getLogger(__name__)
-
-
-def _texture(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
-    """Multi-octave noise texture, ``(H, W, 3)`` float32 in ``[0, 1]``."""
-    tex = np.zeros((h, w, 3), np.float32)
-    for octave in range(2, 8):
-        cells = 2**octave
-        small = rng.random((max(2, h * cells // w), cells, 3), dtype=np.float32)
-        tex += cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC) / (1.5 ** (8 - octave))  # type: ignore[arg-type]
-    tex -= tex.min()
-    return tex / max(float(tex.max()), 1e-6)
-
-
-def synthetic_pair(
-    width: int, height: int, drange: DisparityRange, seed: int = 0
-) -> tuple[StereoPair, np.ndarray]:
-    """A layered synthetic pair spanning ``drange`` and its exact left GT ``(H, W)`` float32."""
-    if width < 8 or height < 8:
-        raise S2VError(f"synthetic pair must be at least 8x8, got {width}x{height}")
-    drange.check_fits(width)
-    rng = np.random.default_rng(seed)
-    mid = 0.5 * (drange.dmin + drange.dmax)
-    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)  # (H, W) each
-    # (disparity map, rectangle x0, y0, x1, y1 in left-view coordinates or None = everywhere)
-    layers: list[tuple[np.ndarray, tuple[float, float, float, float] | None]] = [
-        (
-            np.broadcast_to(
-                np.linspace(drange.dmin, mid, height, dtype=np.float32)[:, None], (height, width)
-            ),
-            None,
-        )
-    ]
-    n_rect = 4
-    for k in range(n_rect):
-        d = mid + (drange.dmax - mid) * (k + 1) / n_rect
-        x0, y0 = rng.uniform(0.05, 0.6) * width, rng.uniform(0.05, 0.6) * height
-        x1, y1 = x0 + rng.uniform(0.15, 0.35) * width, y0 + rng.uniform(0.15, 0.35) * height
-        layers.append((np.full((height, width), d, np.float32), (x0, y0, x1, y1)))
-    pad = int(np.ceil(max(abs(drange.dmin), abs(drange.dmax)))) + 2  # texture column of left x = 0
-    textures = [_texture(rng, height, width + 2 * pad) for _ in layers]
-
-    views = []
-    gt = np.zeros((height, width), np.float32)
-    for p in (0.0, 1.0):
-        img = np.zeros((height, width, 3), np.float32)
-        for (d, rect), tex in zip(layers, textures, strict=True):  # type: ignore[assignment]
-            xl = xs + p * d  # (H, W) left-view column of each pixel of view p on this layer
-            if rect is None:
-                vis = np.ones((height, width), bool)
-            else:
-                vis = (xl >= rect[0]) & (xl < rect[2]) & (ys >= rect[1]) & (ys < rect[3])
-            col = cv2.remap(tex, xl + pad, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-            img[vis] = col[vis]
-            if p == 0.0:
-                gt[vis] = d[vis]  # type: ignore[index]
-        views.append(img)
-    return StereoPair(views[0], views[1]), gt
 
 
 def _peak_rss_mib() -> float:

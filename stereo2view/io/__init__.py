@@ -8,5 +8,4 @@ Modules (imported on demand, so ``import stereo2view.io.layouts`` does not load 
 * :mod:`~stereo2view.io.video`: ``VideoReader``, ``VideoWriter`` (PyAV).
 * :mod:`~stereo2view.io.exr`: ``write_disparity_exr``, ``read_exr``, ``depth_from_disparity``.
 * :mod:`~stereo2view.io.source`: ``open_stereo_source`` -> ``StereoSource`` of ``StereoPair``.
-* :mod:`~stereo2view.io.synth`: tiny generated stereo media for tests.
 """

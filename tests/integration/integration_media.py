@@ -1,6 +1,6 @@
 """Helpers for the integration tests: media they generate (tiny: 96x64 eyes, 6-8 frames) and a CLI runner.
 
-Every scene is :func:`stereo2view.samples.layered_scene`: a background plane at ``D_BACK`` and a
+Every scene is :func:`stereo2view.synthetic.layered_scene`: a background plane at ``D_BACK`` and a
 nearer rectangle at ``D_FRONT`` (signed, exact integers), so disparity accuracy can be checked.
 """
 
@@ -16,7 +16,8 @@ import numpy as np
 
 from stereo2view.io.frames import write_image
 from stereo2view.io.layouts import pack_pair
-from stereo2view.samples import layered_scene, write_sbs_video
+from stereo2view.samples import write_sbs_video
+from stereo2view.synthetic import layered_scene
 
 W, H = 96, 64
 D_BACK, D_FRONT = -6, 8

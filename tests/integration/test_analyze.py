@@ -8,7 +8,8 @@ import numpy as np
 from integration_media import run_cli, scene, to_u8
 
 from stereo2view.io.layouts import pack_pair
-from stereo2view.samples import layered_scene, write_sbs_video
+from stereo2view.samples import write_sbs_video
+from stereo2view.synthetic import layered_scene
 
 SHOT = 6
 

@@ -14,7 +14,7 @@ from stereo2view.disparity.autorange import (
     match_disparities,
     range_with_margin,
 )
-from stereo2view.samples import layered_scene
+from stereo2view.synthetic import layered_scene
 from stereo2view.types import DisparityRange, StereoPair
 
 D_BACK, D_FRONT = -20, 12

@@ -6,7 +6,7 @@ import pytest
 
 from stereo2view.evaluation.datasets import EvalSample
 from stereo2view.evaluation.disparity_eval import evaluate_sample, mean_tree, protocol_input, shift_pair
-from stereo2view.evaluation.speed import synthetic_pair
+from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import Disparity, DisparityRange
 
 

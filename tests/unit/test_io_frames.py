@@ -12,8 +12,6 @@ from stereo2view.errors import InputError, OutputError
 from stereo2view.io.frames import find_frames, read_image, write_image
 from stereo2view.io.layouts import Layout, detect_layout, split_packed
 
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "dev"
-
 
 def _ramp(h: int = 12, w: int = 16) -> np.ndarray:
     y, x = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -103,9 +101,8 @@ def test_jps_is_read_packed_right_eye_first(tmp_path):
     assert got_left.mean() < 0.05 and got_right.mean() > 0.95
 
 
-@pytest.mark.skipif(not (SHARED / "sbs3d" / "demo_robot.jps").is_file(), reason="shared dev data absent")
-def test_real_jps_reads():
-    img, dtype = read_image(SHARED / "sbs3d" / "demo_robot.jps")
+def test_real_jps_reads(dev_data):
+    img, dtype = read_image(dev_data("sbs3d/demo_robot.jps"))
     assert img.shape == (1440, 3840, 3) and dtype == np.uint8
 
 

@@ -12,10 +12,9 @@ from stereo2view.errors import InputError
 from stereo2view.io.frames import write_image
 from stereo2view.io.layouts import Layout, pack_pair
 from stereo2view.io.source import open_stereo_source
-from stereo2view.io.synth import stereo_frame_pair, write_test_video
+from stereo2view.synthetic import stereo_frame_pair, write_test_video
 from stereo2view.types import StereoPair
 
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "dev"
 N, H, W = 12, 48, 64
 
 
@@ -167,9 +166,8 @@ def test_bad_inputs(tmp_path, media):
         open_stereo_source([media / "sbs.mp4"], step=0)
 
 
-@pytest.mark.skipif(not (SHARED / "sbs3d" / "MaryOculus.mp4").is_file(), reason="shared dev data absent")
-def test_real_sbs_clip_first_frame():
-    with open_stereo_source([SHARED / "sbs3d" / "MaryOculus.mp4"], frames=1) as src:
+def test_real_sbs_clip_first_frame(dev_data):
+    with open_stereo_source([dev_data("sbs3d/MaryOculus.mp4")], frames=1) as src:
         assert (src.info.layout, src.info.eye_width, src.info.eye_height) == (Layout.SBS, 1024, 1024)
         (p,) = list(src)
     assert p.left.shape == (1024, 1024, 3)

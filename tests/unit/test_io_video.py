@@ -12,10 +12,9 @@ import pytest
 
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io.layouts import Layout, detect_layout, pack_pair, split_packed
-from stereo2view.io.synth import stereo_frame_pair, write_test_video
 from stereo2view.io.video import VideoReader, VideoWriter
+from stereo2view.synthetic import stereo_frame_pair, write_test_video
 
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "data" / "dev"
 N, H, W = 12, 48, 64
 
 
@@ -157,9 +156,8 @@ def test_writer_errors(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.skipif(not (SHARED / "sbs3d" / "MaryOculus.mp4").is_file(), reason="shared dev data absent")
-def test_real_sbs_clip_header():
-    r = VideoReader(SHARED / "sbs3d" / "MaryOculus.mp4")
+def test_real_sbs_clip_header(dev_data):
+    r = VideoReader(dev_data("sbs3d/MaryOculus.mp4"))
     assert (r.width, r.height, r.frame_count, r.fps) == (2048, 1024, 120, 24)
     assert detect_layout(r.path, r.width, r.height, r.metadata) == (Layout.SBS, False)
 

@@ -1,7 +1,5 @@
 """SGBM backend: signed ranges, right-referenced sign, range padding, real data (skips if absent)."""
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -12,7 +10,6 @@ from stereo2view.errors import S2VError
 from stereo2view.types import DisparityRange, StereoPair
 
 H, W = 48, 128
-ALOE = Path(__file__).resolve().parents[3] / "shared/data/dev/middlebury2006_third/Aloe"
 
 
 def texture(seed: int, width: int) -> np.ndarray:
@@ -104,13 +101,15 @@ def test_range_wider_than_image_and_bad_settings_raise():
         SGBMBackend(block_size=4)
 
 
-@pytest.mark.skipif(not ALOE.is_dir(), reason="Middlebury dev data not available")
-def test_middlebury_aloe_bad2():
+@pytest.mark.slow
+def test_middlebury_aloe_bad2(dev_data):
+    aloe = dev_data("middlebury2006_third/Aloe")
+
     def rgb(name):
-        return np.ascontiguousarray(cv2.imread(str(ALOE / name))[:, :, ::-1], dtype=np.float32) / 255
+        return np.ascontiguousarray(cv2.imread(str(aloe / name))[:, :, ::-1], dtype=np.float32) / 255
 
     pair = StereoPair(rgb("view1.png"), rgb("view5.png"))
-    gt = cv2.imread(str(ALOE / "disp1.png"), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 3.0
+    gt = cv2.imread(str(aloe / "disp1.png"), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 3.0
     disp = SGBMBackend().estimate(pair, DisparityRange(0, 96))
     known = gt > 0
     bad2_dense = float((np.abs(disp.left - gt)[known] > 2).mean())

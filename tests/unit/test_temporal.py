@@ -7,7 +7,8 @@ import pytest
 
 from stereo2view.config import TemporalConfig, build_config
 from stereo2view.errors import S2VError
-from stereo2view.evaluation.temporal import flicker, moving_layers_sequence, static_mask_from_gt
+from stereo2view.evaluation.temporal import flicker, static_mask_from_gt
+from stereo2view.synthetic import moving_layers_sequence
 from stereo2view.temporal import TemporalFilter
 from stereo2view.types import Disparity, DisparityRange, StereoPair
 

@@ -1,7 +1,5 @@
 """View synthesis: positions, exact shifts, background-side filling, Middlebury PSNR (skips if absent)."""
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -15,8 +13,6 @@ from stereo2view.synthesis.views import (
     synthesize_views,
 )
 from stereo2view.types import Disparity, DisparityRange, StereoPair, View
-
-MB = Path(__file__).resolve().parents[3] / "shared/data/dev/middlebury2006_third"
 
 
 def make_disp(dl, dr):
@@ -92,15 +88,17 @@ def test_bad_input_raises():
         synthesize_view(small, disp, 0.5)
 
 
-@pytest.mark.skipif(not (MB / "Aloe").is_dir(), reason="Middlebury dev data not available")
+@pytest.mark.slow
 @pytest.mark.parametrize("scene", ["Aloe"])
-def test_middlebury_midpoint_psnr_with_gt_disparity(scene):
+def test_middlebury_midpoint_psnr_with_gt_disparity(scene, dev_data):
+    mb = dev_data(f"middlebury2006_third/{scene}").parent
+
     def rgb(name):
-        return np.ascontiguousarray(cv2.imread(str(MB / scene / name))[:, :, ::-1], dtype=np.float32) / 255
+        return np.ascontiguousarray(cv2.imread(str(mb / scene / name))[:, :, ::-1], dtype=np.float32) / 255
 
     maps = []
     for name in ("disp1.png", "disp5.png"):
-        raw = cv2.imread(str(MB / scene / name), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 3.0
+        raw = cv2.imread(str(mb / scene / name), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 3.0
         maps.append(fill_from_background(raw, raw > 0))
     pair = StereoPair(rgb("view1.png"), rgb("view5.png"))
     v = synthesize_view(pair, make_disp(*maps), 0.5)
