@@ -71,6 +71,13 @@ def _cli_type(s: Setting):
     return convert
 
 
+def limited(kind: str, minimum: float, strict: bool = False):
+    """argparse ``type`` for other commands' numbers: ``int``/``float`` at least ``minimum``
+    (above it with ``strict``), parsed and checked like a setting."""
+    s = Setting(key=kind, table="", name=kind, field=None, kind=kind, help="", minimum=minimum, strict=strict)
+    return _cli_type(s)
+
+
 def add_setting(group, s: Setting) -> None:
     """The argparse flag of the setting ``s`` (generated from its declaration)."""
     kw: dict = {"dest": s.key, "help": s.help_text()}

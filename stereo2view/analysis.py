@@ -43,6 +43,7 @@ import numpy as np
 
 from .disparity.autorange import coarse_dense_disparities, match_disparities, range_with_margin
 from .errors import Cancelled, S2VError
+from .preview import draw_text, nice_ticks
 from .types import StereoPair
 
 log = logging.getLogger(__name__)
@@ -368,12 +369,6 @@ _BG, _FG, _GRID = (255, 255, 255), (30, 30, 30), (225, 225, 225)
 _BLUE, _RED, _GREEN, _GREY = (40, 90, 200), (200, 50, 40), (30, 140, 60), (150, 150, 150)
 
 
-def _ticks(lo: float, hi: float, n: int = 6) -> list[float]:
-    from .preview import nice_ticks
-
-    return nice_ticks(lo, hi, n)
-
-
 class _Axes:
     """A plot area on an RGB canvas mapping data ``(x, y)`` to pixels."""
 
@@ -382,17 +377,17 @@ class _Axes:
         self.xlim = xlim if xlim[1] > xlim[0] else (xlim[0] - 0.5, xlim[0] + 0.5)
         self.ylim = ylim if ylim[1] > ylim[0] else (ylim[0] - 0.5, ylim[0] + 0.5)
         cv2.rectangle(canvas, (self.x0, self.y0), (self.x1, self.y1), _FG, 1)
-        for t in _ticks(*self.ylim):
+        for t in nice_ticks(*self.ylim):
             y = self.py(t)
             cv2.line(canvas, (self.x0 + 1, y), (self.x1 - 1, y), _GRID, 1)
-            _put(canvas, f"{t:g}", self.x0 - 6, y + 5, anchor="right")
-        for t in _ticks(*self.xlim):
+            draw_text(canvas, f"{t:g}", self.x0 - 6, y + 5, anchor="right", color=_FG)
+        for t in nice_ticks(*self.xlim):
             x = self.px(t)
             cv2.line(canvas, (x, self.y0 + 1), (x, self.y1 - 1), _GRID, 1)
-            _put(canvas, f"{t:g}", x, self.y1 + 20, anchor="center")
-        _put(canvas, title, self.x0, self.y0 - 10, scale=0.6, thick=2)
-        _put(canvas, xlabel, (self.x0 + self.x1) // 2, self.y1 + 42, anchor="center")
-        _put(canvas, ylabel, self.x0 - 6, self.y0 - 10 + 0, anchor="right", scale=0.45)
+            draw_text(canvas, f"{t:g}", x, self.y1 + 20, anchor="center", color=_FG)
+        draw_text(canvas, title, self.x0, self.y0 - 10, scale=0.6, thick=2, color=_FG)
+        draw_text(canvas, xlabel, (self.x0 + self.x1) // 2, self.y1 + 42, anchor="center", color=_FG)
+        draw_text(canvas, ylabel, self.x0 - 6, self.y0 - 10 + 0, anchor="right", scale=0.45, color=_FG)
 
     def px(self, x: float) -> int:
         a, b = self.xlim
@@ -407,14 +402,14 @@ class _Axes:
             yy = self.py(y)
             _dashed(self.c, (self.x0, yy), (self.x1, yy), color)
             if label:
-                _put(self.c, label, self.x1 - 4, yy - 4, anchor="right", color=color, scale=0.4)
+                draw_text(self.c, label, self.x1 - 4, yy - 4, anchor="right", color=color, scale=0.4)
 
     def vline(self, x, color, label=""):
         if self.xlim[0] <= x <= self.xlim[1]:
             xx = self.px(x)
             _dashed(self.c, (xx, self.y0), (xx, self.y1), color)
             if label:
-                _put(self.c, label, xx + 3, self.y0 + 14, color=color, scale=0.4)
+                draw_text(self.c, label, xx + 3, self.y0 + 14, color=color, scale=0.4)
 
     def polyline(self, xs, ys, color, thick=2):
         pts = np.array([[self.px(x), self.py(y)] for x, y in zip(xs, ys, strict=True)], np.int32)
@@ -422,12 +417,6 @@ class _Axes:
             cv2.circle(self.c, tuple(int(v) for v in pts[0]), 3, color, -1)
         elif len(pts):
             cv2.polylines(self.c, [pts], False, color, thick, cv2.LINE_AA)
-
-
-def _put(img, s, x, y, anchor="left", color=_FG, scale=0.45, thick=1):
-    (w, _), _ = cv2.getTextSize(s, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
-    x = x - w if anchor == "right" else x - w // 2 if anchor == "center" else x
-    cv2.putText(img, s, (int(x), int(y)), cv2.FONT_HERSHEY_SIMPLEX, scale, color, thick, cv2.LINE_AA)
 
 
 def _dashed(img, p0, p1, color, dash=8):
@@ -448,7 +437,7 @@ def plot_report(report: AnalysisReport, width: int = 1200) -> np.ndarray:
     o = report.options
     rng = report.overall.suggested_range
     edges, counts = report.histogram
-    _put(
+    draw_text(
         c,
         f"{report.input}: {report.frames_decoded} frames, {len(report.shots)} shot(s), "
         f"{report.frames_sampled} sampled; suggested range {rng[0]:g}..{rng[1]:g} px, comfort positions "
@@ -459,6 +448,7 @@ def plot_report(report: AnalysisReport, width: int = 1200) -> np.ndarray:
         28,
         scale=0.5,
         thick=1,
+        color=_FG,
     )
     budget = (-o.max_behind * W / 100.0, o.max_front * W / 100.0)
     if len(edges) > 1:

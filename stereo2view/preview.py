@@ -213,7 +213,9 @@ def _font(width: int) -> tuple[float, int, int]:
     return scale, thick, th + base + 4
 
 
-def _text(canvas: np.ndarray, s: str, x: int, y: int, scale: float, thick: int, color=_FG, anchor="left"):
+def draw_text(
+    canvas: np.ndarray, s: str, x: int, y: int, scale: float = 0.45, thick: int = 1, color=_FG, anchor="left"
+) -> None:
     """Draw ``s`` with its baseline at ``y``; ``anchor``: ``left``, ``center`` or ``right`` of ``x``;
     kept inside the canvas (shrunk when wider than it)."""
     (tw, _), _ = cv2.getTextSize(s, _FONT, scale, thick)
@@ -260,7 +262,7 @@ def _colorbar(
     bar_h = max(10, lh)
     height = lh + 4 + bar_h + 6 + lh + (lh if any(ends) or note else 0) + 6
     canvas = np.full((height, width, 3), _BG, np.uint8)
-    _text(canvas, title, margin, lh - 4, scale, thick)
+    draw_text(canvas, title, margin, lh - 4, scale, thick)
     y = lh + 4
     x0, x1 = margin, width - margin
     values = lo + (hi - lo) * (np.arange(x1 - x0, dtype=np.float32) + 0.5) / (x1 - x0)  # (Wb,)
@@ -273,18 +275,18 @@ def _colorbar(
     for t in nice_ticks(lo, hi) if ticks is None else ticks:
         x = xpos(t)
         cv2.line(canvas, (x, y + bar_h), (x, y + bar_h + 5), _FG, 1)
-        _text(canvas, _fmt(t), x, y + bar_h + 5 + lh - 4, scale, thick, anchor="center")
+        draw_text(canvas, _fmt(t), x, y + bar_h + 5 + lh - 4, scale, thick, anchor="center")
     if mark_zero and lo <= 0 <= hi:
         x = xpos(0.0)
         cv2.line(canvas, (x, y - 3), (x, y + bar_h + 2), (0, 0, 0), 3)
         cv2.line(canvas, (x, y - 3), (x, y + bar_h + 2), (255, 255, 255), 1)
     yb = y + bar_h + 6 + 2 * lh - 6
     if ends[0]:
-        _text(canvas, ends[0], x0, yb, scale, thick, color=_DIM)
+        draw_text(canvas, ends[0], x0, yb, scale, thick, color=_DIM)
     if ends[1]:
-        _text(canvas, ends[1], x1, yb, scale, thick, color=_DIM, anchor="right")
+        draw_text(canvas, ends[1], x1, yb, scale, thick, color=_DIM, anchor="right")
     if note:
-        _text(canvas, note, width // 2, yb, scale, thick, color=_DIM, anchor="center")
+        draw_text(canvas, note, width // 2, yb, scale, thick, color=_DIM, anchor="center")
     return canvas
 
 
@@ -297,13 +299,13 @@ def _swatch_legend(
     canvas = np.full(((2 if title else 1) * lh + 10, width, 3), _BG, np.uint8)
     y = lh
     if title:
-        _text(canvas, title, margin, y - 4, scale, thick)
+        draw_text(canvas, title, margin, y - 4, scale, thick)
         y += lh
     x, s = margin, lh - 6
     for rgb, label in items:
         cv2.rectangle(canvas, (x, y - s - 2), (x + s, y - 2), tuple(int(c) for c in rgb), -1)
         cv2.rectangle(canvas, (x, y - s - 2), (x + s, y - 2), _FG, 1)
-        _text(canvas, label, x + s + 6, y - 4, scale, thick)
+        draw_text(canvas, label, x + s + 6, y - 4, scale, thick)
         (tw, _), _ = cv2.getTextSize(label, _FONT, scale, thick)
         x += s + 6 + tw + 3 * margin // 2
     return canvas
@@ -445,7 +447,7 @@ def label_image(img: np.ndarray, label: str) -> np.ndarray:
         return img
     scale, thick, lh = _font(max(img.shape[1], 360))
     strip = np.full((lh + 6, img.shape[1], 3), _BG, np.uint8)
-    _text(strip, label, 6, lh, scale, thick)
+    draw_text(strip, label, 6, lh, scale, thick)
     return np.concatenate([strip, img], axis=0)
 
 
