@@ -14,7 +14,6 @@ from ..errors import OutputError
 from ..io.frames import write_image
 from ..io.source import open_stereo_source
 from .convert import _Progress, _stop_on_sigint, limited
-
 from .main import PROG
 
 _nonneg_int, _pos_int, _pos_float = limited("int", 0), limited("int", 1), limited("float", 0, strict=True)
