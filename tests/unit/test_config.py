@@ -176,3 +176,32 @@ def test_preset_file_tables_and_errors(tmp_path):
         load_preset("nope")
     with pytest.raises(S2VError, match="cannot read preset file"):
         load_preset(tmp_path / "missing.toml")
+
+
+def test_backend_options_and_temporal_tables():
+    p = parse_preset(
+        '[disparity]\nmodel = "sgbm"\n[disparity.options]\nblock_size = 7\n'
+        '[temporal]\nmode = "on"\nmemory = 6.0\nflow = true\n',
+        "t",
+        "t.toml",
+    )
+    cfg = build_config(IN, {"options": ["lr_tol=2", "block_size=9"], "temporal_cut": 0.2}, preset=p)
+    assert dict(cfg.disparity.options) == {"block_size": 9, "lr_tol": 2}  # merged key by key
+    assert cfg.temporal.mode == "on" and cfg.temporal.memory == 6.0 and cfg.temporal.flow
+    assert cfg.temporal.cut == 0.2
+    assert "--model-option block_size=7" in p.as_flags() and "--temporal-memory 6" in p.as_flags()
+    with pytest.raises(S2VError, match=r"belongs in \[temporal\]"):
+        parse_preset("[disparity]\nmemory = 3", "bad", "bad.toml")
+    with pytest.raises(S2VError, match="--temporal-change"):
+        build_config(IN, {"temporal_change": 0})
+    with pytest.raises(S2VError, match="KEY=VALUE"):
+        build_config(IN, {"options": ["block_size"]})
+
+
+def test_every_setting_has_a_flag_a_table_and_a_checked_default():
+    tables = {s.table for s in SETTINGS.values()}
+    assert tables == {"input", "disparity", "temporal", "views", "output", "camera"}
+    for key, s in SETTINGS.items():
+        assert s.flag.startswith("--") and s.help_text()
+        if s.default not in (None, ()) and s.kind not in ("options", "range"):
+            assert s.parse(s.default) == s.default, key
