@@ -89,7 +89,7 @@ def add_setting(group, s: Setting) -> None:
         kw["action"] = "append"
     elif s.kind in ("floats", "range"):  # one float per argument; the setting parser checks the rest
         kw.update(nargs="+" if s.kind == "floats" else 2, type=float)
-    elif s.choices is not None:
+    elif s.kind == "str" and s.choices is not None:
         kw["choices"] = tuple(s.choices() if callable(s.choices) else s.choices)
     else:
         kw["type"] = _cli_type(s)
