@@ -33,7 +33,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.learned import _to_tensor
 from stereo2view.disparity.model.semidense import candidate_range
-from stereo2view.evaluation.speed import synthetic_pair
+from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
 
 

@@ -160,7 +160,7 @@ def anaglyph(left: np.ndarray, right: np.ndarray, method: str = "dubois") -> np.
         raise ValueError(f"anaglyph needs two (H, W, 3) views of one shape, got {left.shape}, {right.shape}")
     m = ANAGLYPH_MATRICES[method]
     out = cv2.transform(np.ascontiguousarray(left, np.float32), m[:, :3])  # (H, W, 3)
-    out += cv2.transform(np.ascontiguousarray(right, np.float32), m[:, 3:])
+    out += cv2.transform(np.ascontiguousarray(right, np.float32), m[:, 3:])  # type: ignore[arg-type]
     if np.issubdtype(left.dtype, np.integer):
         hi = np.iinfo(left.dtype).max
         return np.clip(np.rint(out), 0, hi).astype(left.dtype)

@@ -290,8 +290,17 @@ def test_display_quilt_renders_tiles_at_the_display_size(cli, media, tmp_path):
 
 def test_quilt_size_beyond_every_codec_is_a_clear_error(cli, media, tmp_path):
     r = cli(
-        media["sbs_video"], *RANGE, "--views", "4", "--quilt-grid", "2x2", "--quilt-size", "17000x1000",
-        "-o", tmp_path, "-q",
+        media["sbs_video"],
+        *RANGE,
+        "--views",
+        "4",
+        "--quilt-grid",
+        "2x2",
+        "--quilt-size",
+        "17000x1000",
+        "-o",
+        tmp_path,
+        "-q",
     )
     assert r.rc != 0 and "exceeds what H.264/HEVC can carry" in r.stderr
 

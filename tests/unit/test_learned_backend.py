@@ -6,7 +6,7 @@ import pytest
 from stereo2view.disparity.base import create_backend, list_backends
 from stereo2view.disparity.learned import resolve_device
 from stereo2view.errors import S2VError
-from stereo2view.evaluation.speed import synthetic_pair
+from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
 
 
