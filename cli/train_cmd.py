@@ -9,17 +9,26 @@ from pathlib import Path
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "train", help="train the learned disparity model on procedural scenes",
+        "train",
+        help="train the learned disparity model on procedural scenes",
         description="Train the semi-dense stage on procedural stereo scenes generated on the fly "
-                    "(resumes from <out>/last.pt), or export a checkpoint as shipped weights.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        "(resumes from <out>/last.pt), or export a checkpoint as shipped weights.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     sub = p.add_subparsers(dest="train_what", required=True)
-    s = sub.add_parser("semidense", help="train stage 1 (features + correlation + reliability)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    s = sub.add_parser(
+        "semidense",
+        help="train stage 1 (features + correlation + reliability)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     s.add_argument("--out", type=Path, default=Path("runs/semidense"), help="checkpoint/log folder")
     s.add_argument("--steps", type=int, default=20000)
-    s.add_argument("--max-hours", type=float, default=None,
-                   help="wall-time budget; the learning-rate schedule follows whichever ends first")
+    s.add_argument(
+        "--max-hours",
+        type=float,
+        default=None,
+        help="wall-time budget; the learning-rate schedule follows whichever ends first",
+    )
     s.add_argument("--batch-size", type=int, default=8)
     s.add_argument("--crop", type=int, nargs=2, default=(192, 384), metavar=("H", "W"))
     s.add_argument("--lr", type=float, default=5e-4)
@@ -30,11 +39,14 @@ def register(subparsers) -> None:
     s.add_argument("--device", default="cpu", help="cpu or cuda")
     s.add_argument("--no-bf16", action="store_true", help="train the feature net in float32")
     s.set_defaults(func=run_semidense)
-    f = sub.add_parser("full", help="train the whole model (stage 1 + completion/refinement)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                       description="Train stage 1 and the completion/refinement networks together on "
-                                   "procedural scenes; resumes from <out>/last.pt, or from --init when "
-                                   "<out> has no checkpoint yet (e.g. the committed training state).")
+    f = sub.add_parser(
+        "full",
+        help="train the whole model (stage 1 + completion/refinement)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Train stage 1 and the completion/refinement networks together on "
+        "procedural scenes; resumes from <out>/last.pt, or from --init when "
+        "<out> has no checkpoint yet (e.g. the committed training state).",
+    )
     f.add_argument("--out", type=Path, default=Path("runs/full"), help="checkpoint/log folder")
     f.add_argument("--init", type=Path, default=None, help="checkpoint to resume from when <out> has none")
     f.add_argument("--steps", type=int, default=200_000, help="total steps (over all resumed runs)")
@@ -43,10 +55,15 @@ def register(subparsers) -> None:
     f.add_argument("--crop", type=int, nargs=2, default=(192, 384), metavar=("H", "W"))
     f.add_argument("--stage1-lr", type=float, default=5e-4, help="0 freezes stage 1")
     f.add_argument("--completion-lr", type=float, default=1e-3)
-    f.add_argument("--lr-half-every", type=int, default=0,
-                   help="halve both rates every N steps (0: constant)")
-    f.add_argument("--textures", choices=("permissive", "all"), default="permissive",
-                   help="'all' includes research-use-only photos: comparison runs only, never shipped")
+    f.add_argument(
+        "--lr-half-every", type=int, default=0, help="halve both rates every N steps (0: constant)"
+    )
+    f.add_argument(
+        "--textures",
+        choices=("permissive", "all"),
+        default="permissive",
+        help="'all' includes research-use-only photos: comparison runs only, never shipped",
+    )
     f.add_argument("--seed", type=int, default=1)
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--workers", type=int, default=1, help="data-generation processes")
@@ -62,10 +79,21 @@ def register(subparsers) -> None:
 def run_semidense(args) -> int:
     from stereo2view.training.trainer import TrainConfig, train_semidense
 
-    cfg = TrainConfig(out=args.out, steps=args.steps, batch_size=args.batch_size, height=args.crop[0],
-                      width=args.crop[1], lr=args.lr, seed=args.seed, features=args.features,
-                      threads=args.threads, workers=args.workers, device=args.device,
-                      max_hours=args.max_hours, bf16=not args.no_bf16)
+    cfg = TrainConfig(
+        out=args.out,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        height=args.crop[0],
+        width=args.crop[1],
+        lr=args.lr,
+        seed=args.seed,
+        features=args.features,
+        threads=args.threads,
+        workers=args.workers,
+        device=args.device,
+        max_hours=args.max_hours,
+        bf16=not args.no_bf16,
+    )
     logging.getLogger("stereo2view").setLevel(logging.INFO)
     train_semidense(cfg, progress=_progress(args))
     return 0
@@ -81,11 +109,22 @@ def run_full(args) -> int:
         if not args.init.exists():
             raise SystemExit(f"stereo2view: error: --init {args.init} does not exist")
         shutil.copy(args.init, args.out / "last.pt")
-    cfg = FullTrainConfig(out=args.out, steps=args.steps, batch_size=args.batch_size, height=args.crop[0],
-                          width=args.crop[1], stage1_lr=args.stage1_lr, completion_lr=args.completion_lr,
-                          lr_half_every=args.lr_half_every, textures=args.textures, seed=args.seed,
-                          threads=args.threads, workers=args.workers, device=args.device,
-                          max_hours=args.max_hours)
+    cfg = FullTrainConfig(
+        out=args.out,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        height=args.crop[0],
+        width=args.crop[1],
+        stage1_lr=args.stage1_lr,
+        completion_lr=args.completion_lr,
+        lr_half_every=args.lr_half_every,
+        textures=args.textures,
+        seed=args.seed,
+        threads=args.threads,
+        workers=args.workers,
+        device=args.device,
+        max_hours=args.max_hours,
+    )
     logging.getLogger("stereo2view").setLevel(logging.INFO)
     train_full(cfg, progress=_progress(args))
     return 0

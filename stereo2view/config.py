@@ -198,6 +198,12 @@ class DisparityConfig(_Checked):
         "per-shot report)",
         default_text="auto",
     )
+    device: str = setting(
+        "auto",
+        choices=("auto", "cpu", "cuda"),
+        help="where the learned backends run: 'auto' takes a CUDA GPU when torch sees one "
+        "(backends without a device setting, such as sgbm, ignore it)",
+    )
     options: Mapping[str, Any] = setting(
         kind="options",
         default_factory=dict,

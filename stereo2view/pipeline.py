@@ -25,7 +25,7 @@ from threading import Event
 
 from .config import PipelineConfig
 from .disparity.autorange import estimate_range, sample_selection
-from .disparity.base import DisparityBackend, create_backend
+from .disparity.base import DisparityBackend, backend_accepts, create_backend
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
 from .io.source import SourceInfo, StereoSource
@@ -60,8 +60,11 @@ class RunResult:
 def _backend(cfg: PipelineConfig) -> DisparityBackend:
     """The configured backend; a bad name or bad ``options`` is the user's error."""
     d = cfg.disparity
+    kwargs = dict(d.options)
+    if backend_accepts(d.model, "device"):
+        kwargs.setdefault("device", d.device)
     try:
-        return create_backend(d.model, **dict(d.options))
+        return create_backend(d.model, **kwargs)
     except (TypeError, ValueError) as e:  # unknown model, or options the factory rejects
         what = f" with options {dict(d.options)}" if d.options else ""
         raise S2VError(f"--model {d.model}{what}: {e}") from None

@@ -60,3 +60,14 @@ def create_backend(name: str, **kwargs) -> DisparityBackend:
     if name not in _REGISTRY:
         raise ValueError(f"unknown model {name!r}; choose one of: {', '.join(sorted(_REGISTRY))}")
     return _REGISTRY[name][0](**kwargs)
+
+
+def backend_accepts(name: str, keyword: str) -> bool:
+    """True when backend ``name``'s factory takes the keyword argument ``keyword``."""
+    import inspect
+
+    _load_builtin()
+    if name not in _REGISTRY:
+        return False
+    params = inspect.signature(_REGISTRY[name][0]).parameters
+    return keyword in params

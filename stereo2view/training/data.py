@@ -33,9 +33,15 @@ class Batch:
     drange: tuple[int, int]  # the search range given to the model (input px)
 
 
-def make_batch(rng: np.random.Generator, pool: TexturePool | None, batch_size: int,
-               scene_cfg: SceneConfig, photo_cfg: PhotometricConfig | None = None,
-               range_limit: float = 192.0, ranges: str = "uniform") -> Batch:
+def make_batch(
+    rng: np.random.Generator,
+    pool: TexturePool | None,
+    batch_size: int,
+    scene_cfg: SceneConfig,
+    photo_cfg: PhotometricConfig | None = None,
+    range_limit: float = 192.0,
+    ranges: str = "uniform",
+) -> Batch:
     """``ranges``: ``"uniform"`` (any span inside a random search range, stage-1 v1 training) or
     ``"movie"`` (:func:`sample_movie_ranges`: spans and signs distributed like real footage)."""
     if ranges == "movie":
@@ -45,7 +51,9 @@ def make_batch(rng: np.random.Generator, pool: TexturePool | None, batch_size: i
         scene_ranges = [sample_scene_range(rng, search) for _ in range(batch_size)]
     else:
         raise ValueError(f"unknown range sampling {ranges!r}")
-    cols = {k: [] for k in ("left", "right", "disp_left", "disp_right", "occ_left", "occ_right")}
+    cols: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("left", "right", "disp_left", "disp_right", "occ_left", "occ_right")
+    }
     for scene_range in scene_ranges:
         sc = render_scene(rng, scene_range, pool, scene_cfg)
         left, right = degrade_pair(rng, sc.left, sc.right, photo_cfg or PhotometricConfig())
@@ -60,9 +68,18 @@ def make_batch(rng: np.random.Generator, pool: TexturePool | None, batch_size: i
 class SceneStream(torch.utils.data.IterableDataset):
     """Endless batches; batch ``i`` depends only on ``(seed, start_step + i)`` (resumable)."""
 
-    def __init__(self, seed: int, start_step: int, batch_size: int, scene_cfg: SceneConfig,
-                 texture_root=None, range_limit: float = 192.0, texture_files=None,
-                 ranges: str = "uniform", stride: int = 1) -> None:
+    def __init__(
+        self,
+        seed: int,
+        start_step: int,
+        batch_size: int,
+        scene_cfg: SceneConfig,
+        texture_root=None,
+        range_limit: float = 192.0,
+        texture_files=None,
+        ranges: str = "uniform",
+        stride: int = 1,
+    ) -> None:
         super().__init__()
         self.seed, self.start_step, self.batch_size = seed, start_step, batch_size
         self.scene_cfg, self.texture_root, self.range_limit = scene_cfg, texture_root, range_limit
@@ -78,6 +95,7 @@ class SceneStream(torch.utils.data.IterableDataset):
         step = self.start_step + wid
         while True:
             rng = np.random.default_rng([self.seed, step])
-            yield make_batch(rng, pool, self.batch_size, self.scene_cfg, range_limit=self.range_limit,
-                             ranges=self.ranges)
+            yield make_batch(
+                rng, pool, self.batch_size, self.scene_cfg, range_limit=self.range_limit, ranges=self.ranges
+            )
             step += nw

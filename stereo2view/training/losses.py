@@ -25,15 +25,16 @@ from ..disparity.model.semidense import SCALE, Regression
 def to_feature_scale(d_gt: torch.Tensor, occ: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(B, H, W)`` input-scale GT and occlusion -> ``(B, H/4, W/4)`` feature-scale GT (feature px)."""
     taps = [(1, 1), (1, 2), (2, 1), (2, 2)]
-    d = sum(d_gt[:, y::SCALE, x::SCALE] for y, x in taps) / (4 * SCALE)
+    d = torch.stack([d_gt[:, y::SCALE, x::SCALE] for y, x in taps]).sum(0) / (4 * SCALE)
     o = occ[:, 1::SCALE, 1::SCALE].clone()
     for y, x in taps[1:]:
         o |= occ[:, y::SCALE, x::SCALE]
     return d, o
 
 
-def stage1_loss(reg: Regression, dq: torch.Tensor, occq: torch.Tensor, kmin: int,
-                ur_threshold: float = 0.5) -> dict[str, torch.Tensor]:
+def stage1_loss(
+    reg: Regression, dq: torch.Tensor, occq: torch.Tensor, kmin: int, ur_threshold: float = 0.5
+) -> dict[str, torch.Tensor]:
     """The three stage-1 terms for one reference view; ``dq``/``occq`` at feature scale."""
     assert reg.log_prob is not None, "training needs log-probabilities"
     log_p = reg.log_prob.clamp_min(-30.0)  # -inf candidates carry zero weight anyway

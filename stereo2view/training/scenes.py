@@ -74,21 +74,29 @@ def _shape_mask(rng: np.random.Generator, h: int, w: int, x0: int) -> np.ndarray
         m = ((g * fall) > rng.uniform(0.25, 0.5)).astype(np.uint8)
     elif kind == "thin":
         for _ in range(rng.integers(1, 5)):
-            ang = rng.uniform(0, np.pi) if rng.random() < 0.5 else np.pi / 2 + rng.normal(0, 0.15)
+            ang = rng.uniform(0, np.pi) if rng.random() < 0.5 else np.pi / 2 + rng.normal(0, 0.15)  # type: ignore[assignment]
             length = rng.uniform(0.3, 1.5) * max(h, vw)
             dx, dy = np.cos(ang) * length / 2, np.sin(ang) * length / 2
             px, py = cx + rng.normal(0, size), cy + rng.normal(0, size)
-            cv2.line(m, (int(px - dx), int(py - dy)), (int(px + dx), int(py + dy)), 1,
-                     int(rng.integers(1, 6)))
+            cv2.line(
+                m, (int(px - dx), int(py - dy)), (int(px + dx), int(py + dy)), 1, int(rng.integers(1, 6))
+            )
     else:
         w2, h2 = size * rng.uniform(0.3, 1.2), size * rng.uniform(0.3, 1.2)
         cv2.rectangle(m, (int(cx - w2), int(cy - h2)), (int(cx + w2), int(cy + h2)), 1, -1)
     return m.astype(np.float32)
 
 
-def _disparity_field(rng: np.random.Generator, xx: np.ndarray, yy: np.ndarray,
-                     centre: tuple[float, float], extent: tuple[float, float], level: float,
-                     spread: float, max_slant: float) -> np.ndarray:
+def _disparity_field(
+    rng: np.random.Generator,
+    xx: np.ndarray,
+    yy: np.ndarray,
+    centre: tuple[float, float],
+    extent: tuple[float, float],
+    level: float,
+    spread: float,
+    max_slant: float,
+) -> np.ndarray:
     """Smooth disparity field around ``level`` on canvas coordinates ``xx`` ``(1, w)``, ``yy`` ``(h, 1)``.
 
     A slanted plane through ``centre`` plus, sometimes, a low-frequency bump; ``extent`` is the
@@ -102,8 +110,9 @@ def _disparity_field(rng: np.random.Generator, xx: np.ndarray, yy: np.ndarray,
     if rng.random() < 0.4:
         cell = rng.uniform(0.2, 0.6) * max(eh, ew)
         gh, gw = int(h / cell) + 2, int(w / cell) + 2
-        bump = cv2.resize(rng.standard_normal((gh, gw)).astype(np.float32), (w, h),
-                          interpolation=cv2.INTER_CUBIC)
+        bump = cv2.resize(
+            rng.standard_normal((gh, gw)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC
+        )
         amp = min(spread * 0.3, max_slant * cell * 0.3)  # bounded slope: mapping stays invertible
         d = d + amp * bump
     return np.broadcast_to(d, (h, w)).astype(np.float32)
@@ -115,8 +124,12 @@ def _texture(rng: np.random.Generator, pool: TexturePool | None, h: int, w: int,
     return procedural(rng, h, w)
 
 
-def render_scene(rng: np.random.Generator, drange: tuple[float, float], pool: TexturePool | None,
-                 cfg: SceneConfig = SceneConfig()) -> Scene:
+def render_scene(
+    rng: np.random.Generator,
+    drange: tuple[float, float],
+    pool: TexturePool | None,
+    cfg: SceneConfig = SceneConfig(),
+) -> Scene:
     """Render one scene whose disparities lie within ``drange = (lo, hi)`` px (signed)."""
     lo, hi = drange
     if lo >= hi:
@@ -134,8 +147,10 @@ def render_scene(rng: np.random.Generator, drange: tuple[float, float], pool: Te
     all_levels = [bg_level, *levels]
     centre = (h / 2, x0 + w / 2)
 
-    out = {view: (np.zeros((h, w, 3), np.float32), np.full((h, w), -np.inf, np.float32))
-           for view in ("left", "right")}
+    out = {
+        view: (np.zeros((h, w, 3), np.float32), np.full((h, w), -np.inf, np.float32))
+        for view in ("left", "right")
+    }
     for i, mask in enumerate(masks):
         box = _bbox(mask, pad=2)
         if box is None:
@@ -144,8 +159,9 @@ def render_scene(rng: np.random.Generator, drange: tuple[float, float], pool: Te
         m_c = np.ascontiguousarray(mask[by0:by1, bx0:bx1])
         xx = np.arange(bx0, bx1, dtype=np.float32)[None, :]
         yy = np.arange(by0, by1, dtype=np.float32)[:, None]
-        d_c = np.clip(_disparity_field(rng, xx, yy, centre, (h, w), all_levels[i], spreads[i], cfg.max_slant),
-                      lo, hi)
+        d_c = np.clip(
+            _disparity_field(rng, xx, yy, centre, (h, w), all_levels[i], spreads[i], cfg.max_slant), lo, hi
+        )
         plain_bg = i == 0 and rng.random() < cfg.plain_bg_prob  # a procedural (often flat) background
         tex = _texture(rng, None if plain_bg else pool, by1 - by0, bx1 - bx0, cfg.photo_prob)
         dmin_c, dmax_c = float(d_c.min()), float(d_c.max())
@@ -171,7 +187,7 @@ def render_scene(rng: np.random.Generator, drange: tuple[float, float], pool: Te
             win = m & (d > zb)
             if not win.any():
                 continue
-            col = cv2.remap(tex, mx, ys, **_REMAP)
+            col = cv2.remap(tex, mx, ys, **_REMAP)  # type: ignore[call-overload]
             img[by0:by1, cx0:cx1][win] = col[win]
             zb[win] = d[win]
     left, dl = out["left"]
@@ -188,8 +204,12 @@ def _bbox(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
         return None
     cols = np.flatnonzero(mask.any(axis=0))
     h, w = mask.shape
-    return (int(max(rows[0] - pad, 0)), int(min(rows[-1] + 1 + pad, h)), int(max(cols[0] - pad, 0)),
-            int(min(cols[-1] + 1 + pad, w)))
+    return (
+        int(max(rows[0] - pad, 0)),
+        int(min(rows[-1] + 1 + pad, h)),
+        int(max(cols[0] - pad, 0)),
+        int(min(cols[-1] + 1 + pad, w)),
+    )
 
 
 def _occlusion(d_ref: np.ndarray, d_other: np.ndarray, sign: int, tol: float = 0.75) -> np.ndarray:
@@ -215,8 +235,12 @@ class PhotometricConfig:
     vignette_prob: float = 0.3
 
 
-def degrade_pair(rng: np.random.Generator, left: np.ndarray, right: np.ndarray,
-                 cfg: PhotometricConfig = PhotometricConfig()) -> tuple[np.ndarray, np.ndarray]:
+def degrade_pair(
+    rng: np.random.Generator,
+    left: np.ndarray,
+    right: np.ndarray,
+    cfg: PhotometricConfig = PhotometricConfig(),
+) -> tuple[np.ndarray, np.ndarray]:
     """Camera-like, partly asymmetric degradations: colour/gamma/gain, blur, noise, vignette, JPEG."""
     shared_gamma = rng.uniform(0.7, 1.4)
     shared_blur = rng.uniform(0, cfg.max_blur) if rng.random() < 0.6 else 0.0
@@ -240,7 +264,7 @@ def degrade_pair(rng: np.random.Generator, left: np.ndarray, right: np.ndarray,
         if quality is not None:
             q = int(np.clip(quality + rng.integers(-10, 11), 20, 98))
             ok, buf = cv2.imencode(".jpg", (x * 255 + 0.5).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, q])
-            x = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED).astype(np.float32) / 255.0
+            x = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED).astype(np.float32) / 255.0  # type: ignore[union-attr]
         outs.append(x)
     return outs[0], outs[1]
 
@@ -262,8 +286,9 @@ def sample_scene_range(rng: np.random.Generator, search: tuple[int, int]) -> tup
     return a, a + span
 
 
-def sample_movie_ranges(rng: np.random.Generator, width: int, n: int,
-                        limit: float = 192.0) -> tuple[tuple[int, int], list[tuple[float, float]]]:
+def sample_movie_ranges(
+    rng: np.random.Generator, width: int, n: int, limit: float = 192.0
+) -> tuple[tuple[int, int], list[tuple[float, float]]]:
     """A batch's search range and ``n`` scene ranges distributed like real footage.
 
     Real stereo spans a few % to ~25 % of the width (3D movies: a few %, converged, both signs;

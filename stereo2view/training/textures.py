@@ -18,9 +18,25 @@ log = logging.getLogger(__name__)
 
 _IMAGE_EXT = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
 _SKIMAGE_NAMES = (
-    "astronaut", "camera", "coffee", "chelsea", "rocket", "coins", "brick", "grass", "gravel",
-    "moon", "page", "text", "hubble_deep_field", "immunohistochemistry", "retina", "cell",
-    "colorwheel", "logo", "motorcycle_left",
+    "astronaut",
+    "camera",
+    "coffee",
+    "chelsea",
+    "rocket",
+    "coins",
+    "brick",
+    "grass",
+    "gravel",
+    "moon",
+    "page",
+    "text",
+    "hubble_deep_field",
+    "immunohistochemistry",
+    "retina",
+    "cell",
+    "colorwheel",
+    "logo",
+    "motorcycle_left",
 )
 
 
@@ -53,9 +69,22 @@ def _to_rgb_float(img: np.ndarray) -> np.ndarray:
 # permissive: scikit-learn's CC BY 2.0 photos, scikit-image's public-domain/CC0 images, Kodak.
 _ORIGINAL_PERMISSIVE = ("china.jpg", "flower.jpg", "skimage_", "kodim")
 # Licence words of PROVENANCE.csv rows that carry no research-only or share-alike condition.
-_PERMISSIVE_WORDS = ("kodak lossless", "public domain", "public-domain", "cc0", "cc-by-4.0", "cc-by-3.0",
-                     "cc by 2.0", "cc by 3.0", "attribution 2.0", "unsplash", "pexels", "bsd",
-                     "apache-2.0", "poly haven")
+_PERMISSIVE_WORDS = (
+    "kodak lossless",
+    "public domain",
+    "public-domain",
+    "cc0",
+    "cc-by-4.0",
+    "cc-by-3.0",
+    "cc by 2.0",
+    "cc by 3.0",
+    "attribution 2.0",
+    "unsplash",
+    "pexels",
+    "bsd",
+    "apache-2.0",
+    "poly haven",
+)
 
 
 def is_permissive(licence: str) -> bool:
@@ -75,8 +104,11 @@ def permissive_texture_files(data_dir: Path) -> list[Path]:
     files: list[Path] = []
     tex = data_dir / "textures"
     if tex.is_dir():
-        files += [p for p in sorted(tex.iterdir())
-                  if p.suffix.lower() in _IMAGE_EXT and p.name.startswith(_ORIGINAL_PERMISSIVE)]
+        files += [
+            p
+            for p in sorted(tex.iterdir())
+            if p.suffix.lower() in _IMAGE_EXT and p.name.startswith(_ORIGINAL_PERMISSIVE)
+        ]
         prov = tex / "PROVENANCE.csv"
         if prov.exists():
             with prov.open(newline="") as fh:
@@ -94,13 +126,19 @@ class TexturePool:
     every image under ``root``.
     """
 
-    def __init__(self, root: Path | None = None, max_side: int = 640, use_skimage: bool = True,
-                 limit: int | None = None, files: list[Path] | None = None) -> None:
+    def __init__(
+        self,
+        root: Path | None = None,
+        max_side: int = 640,
+        use_skimage: bool = True,
+        limit: int | None = None,
+        files: list[Path] | None = None,
+    ) -> None:
         self.images: list[np.ndarray] = []
         root = root if root is not None else find_texture_root()
         if files is not None or (root is not None and root.is_dir()):
             if files is None:
-                files = sorted(p for p in root.rglob("*") if p.suffix.lower() in _IMAGE_EXT)
+                files = sorted(p for p in root.rglob("*") if p.suffix.lower() in _IMAGE_EXT)  # type: ignore[union-attr]
             if limit is not None:
                 files = files[:limit]
             for p in files:
@@ -177,8 +215,10 @@ def _smooth_noise(rng: np.random.Generator, h: int, w: int, cell: float) -> np.n
 
 def procedural(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
     """A procedural texture: noise, stripes, checkers, gradients, flat or a repeated tile."""
-    kind = rng.choice(["noise", "stripes", "checker", "gradient", "flat", "repeat", "dots"],
-                      p=[0.3, 0.15, 0.12, 0.12, 0.11, 0.12, 0.08])
+    kind = rng.choice(
+        ["noise", "stripes", "checker", "gradient", "flat", "repeat", "dots"],
+        p=[0.3, 0.15, 0.12, 0.12, 0.11, 0.12, 0.08],
+    )
     c0 = rng.random(3).astype(np.float32)
     c1 = rng.random(3).astype(np.float32)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -211,12 +251,12 @@ def procedural(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
         n = int(h * w / rng.uniform(60, 400))
         ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
         t[ys, xs] = 1.0
-        t = cv2.GaussianBlur(t, (0, 0), rng.uniform(0.7, 2.0))
+        t = cv2.GaussianBlur(t, (0, 0), rng.uniform(0.7, 2.0))  # type: ignore[assignment]
         t = t / max(float(t.max()), 1e-6)
     else:  # repeat: a small random tile repeated, a hard case for matching
         th, tw = rng.integers(4, 24), rng.integers(4, 24)
         tile = rng.random((th, tw)).astype(np.float32)
-        tile = cv2.GaussianBlur(tile, (0, 0), 0.8)
+        tile = cv2.GaussianBlur(tile, (0, 0), 0.8)  # type: ignore[assignment]
         t = np.tile(tile, (h // th + 1, w // tw + 1))[:h, :w]
     t = np.clip(t, 0, 1)[..., None]
     return (c0 * (1 - t) + c1 * t).astype(np.float32)

@@ -65,17 +65,18 @@ def lr_at(frac: float, cfg: TrainConfig) -> float:
 
 
 def _to(batch: Batch, device: str) -> Batch:
-    return Batch(*(getattr(batch, k).to(device) for k in
-                   ("left", "right", "disp_left", "disp_right", "occ_left", "occ_right")),
-                 drange=batch.drange)
+    keys = ("left", "right", "disp_left", "disp_right", "occ_left", "occ_right")
+    return Batch(**{k: getattr(batch, k).to(device) for k in keys}, drange=batch.drange)
 
 
 def batch_loss(net: SemiDenseNet, batch: Batch, ur_threshold: float) -> dict[str, torch.Tensor]:
     kmin, kmax = candidate_range(*batch.drange)
     reg_l, reg_r = net(batch.left, batch.right, kmin, kmax)
     out = {}
-    for name, reg, d, o in (("l", reg_l, batch.disp_left, batch.occ_left),
-                            ("r", reg_r, batch.disp_right, batch.occ_right)):
+    for name, reg, d, o in (
+        ("l", reg_l, batch.disp_left, batch.occ_left),
+        ("r", reg_r, batch.disp_right, batch.occ_right),
+    ):
         dq, oq = to_feature_scale(d, o)
         for k, v in stage1_loss(reg, dq, oq, kmin, ur_threshold).items():
             out[f"{k}_{name}"] = v
@@ -103,8 +104,11 @@ def validate(net: SemiDenseNet, batches: list[Batch], tau: float = 0.3, lr_tol: 
         total += int(vis.sum())
         bad_dense += int(((err > 2) & vis).sum())
     net.train()
-    return {"bad2_kept": bad / max(kept, 1), "density": kept / max(total, 1),
-            "bad2_all": bad_dense / max(total, 1)}
+    return {
+        "bad2_kept": bad / max(kept, 1),
+        "density": kept / max(total, 1),
+        "bad2_all": bad_dense / max(total, 1),
+    }
 
 
 def _write_row(path: Path, row: dict) -> None:
@@ -133,20 +137,43 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
         log.info("resumed from %s at step %d", ckpt_path, step)
     scene_cfg = SceneConfig(height=cfg.height, width=cfg.width)
     val_rng_pool = TexturePool()
-    val_batches = [_to(make_batch(np.random.default_rng([cfg.seed + 10_000, i]), val_rng_pool, 4,
-                                  scene_cfg, range_limit=cfg.range_limit), cfg.device)
-                   for i in range(max(1, cfg.val_scenes // 4))]
+    val_batches = [
+        _to(
+            make_batch(
+                np.random.default_rng([cfg.seed + 10_000, i]),
+                val_rng_pool,
+                4,
+                scene_cfg,
+                range_limit=cfg.range_limit,
+            ),
+            cfg.device,
+        )
+        for i in range(max(1, cfg.val_scenes // 4))
+    ]
     del val_rng_pool
     stream = SceneStream(cfg.seed, step, cfg.batch_size, scene_cfg, range_limit=cfg.range_limit)
-    loader = torch.utils.data.DataLoader(stream, batch_size=None, num_workers=cfg.workers,
-                                         prefetch_factor=4 if cfg.workers else None,
-                                         persistent_workers=bool(cfg.workers),
-                                         multiprocessing_context="spawn" if cfg.workers else None)
+    loader = torch.utils.data.DataLoader(
+        stream,
+        batch_size=None,
+        num_workers=cfg.workers,
+        prefetch_factor=4 if cfg.workers else None,
+        persistent_workers=bool(cfg.workers),
+        multiprocessing_context="spawn" if cfg.workers else None,
+    )
 
     def save() -> None:
         tmp = ckpt_path.with_suffix(".tmp")
-        torch.save({"model": net.state_dict(), "optim": opt.state_dict(), "step": step, "wall": wall,
-                    "config": net.config, "train_config": {k: str(v) for k, v in asdict(cfg).items()}}, tmp)
+        torch.save(
+            {
+                "model": net.state_dict(),
+                "optim": opt.state_dict(),
+                "step": step,
+                "wall": wall,
+                "config": net.config,
+                "train_config": {k: str(v) for k, v in asdict(cfg).items()},
+            },
+            tmp,
+        )
         tmp.replace(ckpt_path)
 
     net.train()
@@ -171,9 +198,13 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
             now = time.time()
             wall += now - t_last
             t_last = now
-            row = {"step": step, "wall_s": round(wall, 1), "lr": lr,
-                   "range": f"{batch.drange[0]}..{batch.drange[1]}",
-                   "scale": round(float(net.log_scale.detach().exp()), 3)}
+            row = {
+                "step": step,
+                "wall_s": round(wall, 1),
+                "lr": lr,
+                "range": f"{batch.drange[0]}..{batch.drange[1]}",
+                "scale": round(float(net.log_scale.detach().exp()), 3),
+            }
             row.update({k: round(float(v.detach()), 5) for k, v in losses.items()})
             if not all(math.isfinite(float(v.detach())) for v in losses.values()):
                 raise FloatingPointError(f"non-finite loss at step {step}: {row}")
@@ -184,8 +215,10 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
                 save()
             if step % cfg.val_every == 0 or step == cfg.steps:
                 v = validate(net, val_batches)
-                _write_row(cfg.out / "val.csv", {"step": step, "wall_s": round(wall, 1),
-                                                 **{k: round(x, 5) for k, x in v.items()}})
+                _write_row(
+                    cfg.out / "val.csv",
+                    {"step": step, "wall_s": round(wall, 1), **{k: round(x, 5) for k, x in v.items()}},
+                )
                 log.info("step %d val %s", step, v)
     finally:
         save()

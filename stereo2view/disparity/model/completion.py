@@ -103,7 +103,7 @@ class _Decoder(nn.Module):
         self.fuse = nn.Sequential(conv_bn(cout + cskip, cout), *([ResBlock(cout)] if res else []))
         self.head = nn.Conv2d(cout, 1, 3, 1, 1)
         nn.init.zeros_(self.head.weight)
-        nn.init.zeros_(self.head.bias)
+        nn.init.zeros_(self.head.bias)  # type: ignore[arg-type]
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = F.interpolate(self.reduce(x), size=skip.shape[-2:], mode="bilinear", align_corners=False)
@@ -120,6 +120,10 @@ class CompletionNet(nn.Module):
     mask, reliability, the stage-1 features (detached) and the left image averaged to 1/4; the
     1/2 decoder also sees the left image at 1/2.
     """
+
+    mean: torch.Tensor
+    std: torch.Tensor
+    _fast: CompletionNet
 
     def __init__(
         self, feat_dim: int = 32, c4: int = 32, c8: int = 48, c16: int = 64, c32: int = 96, c2: int = 16
@@ -140,9 +144,9 @@ class CompletionNet(nn.Module):
         self.upmask = nn.Conv2d(c2, 9 * 4, 3, 1, 1)  # convex weights for the 2x2 children
         for m in (self.head32, self.upmask):
             nn.init.zeros_(m.weight)
-            nn.init.zeros_(m.bias)
+            nn.init.zeros_(m.bias)  # type: ignore[arg-type]
         with torch.no_grad():  # start as a nearest-neighbour upsample (centre parent dominates)
-            self.upmask.bias.view(9, 4)[4] = 8.0
+            self.upmask.bias.view(9, 4)[4] = 8.0  # type: ignore[union-attr]
         self.register_buffer("mean", torch.tensor((0.485, 0.456, 0.406)).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor((0.229, 0.224, 0.225)).view(1, 3, 1, 1), persistent=False)
 
@@ -153,7 +157,7 @@ class CompletionNet(nn.Module):
     def freeze_for_inference(self) -> None:
         """Build the bf16, channels-last, batch-norm-folded copy that ``forward(fused=True)`` runs;
         call again after changing the weights."""
-        self._fast = fused_bf16_copy(self)
+        self._fast = fused_bf16_copy(self)  # type: ignore[assignment]
 
     def _body(self, x: torch.Tensor, img: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The learned layers: residuals at 1/32 .. 1/2 and the convex weights, all float32."""

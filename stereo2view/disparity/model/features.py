@@ -39,11 +39,15 @@ def fused_bf16_copy(module: nn.Module) -> nn.Module:
 
     fast = copy.deepcopy(module).eval()
     for mod in fast.modules():
-        if (isinstance(mod, nn.Sequential) and len(mod) >= 2 and isinstance(mod[0], nn.Conv2d)
-                and isinstance(mod[1], nn.BatchNorm2d)):
+        if (
+            isinstance(mod, nn.Sequential)
+            and len(mod) >= 2
+            and isinstance(mod[0], nn.Conv2d)
+            and isinstance(mod[1], nn.BatchNorm2d)
+        ):
             mod[0] = fuse_conv_bn_eval(mod[0], mod[1])
             mod[1] = nn.Identity()
-    return fast.to(dtype=torch.bfloat16, memory_format=torch.channels_last)
+    return fast.to(dtype=torch.bfloat16, memory_format=torch.channels_last)  # type: ignore[call-overload]
 
 
 class ResBlock(nn.Module):
@@ -66,11 +70,20 @@ class S2DUNet(nn.Module):
 
     divisor = 16
 
-    def __init__(self, c4: int = 32, c8: int = 64, c16: int = 96, out_dim: int = 32,
-                 blocks4: int = 1, blocks8: int = 2, blocks16: int = 2) -> None:
+    def __init__(
+        self,
+        c4: int = 32,
+        c8: int = 64,
+        c16: int = 96,
+        out_dim: int = 32,
+        blocks4: int = 1,
+        blocks8: int = 2,
+        blocks16: int = 2,
+    ) -> None:
         super().__init__()
-        self.stem = nn.Sequential(nn.PixelUnshuffle(4), conv_bn(48, c4),
-                                  *[ResBlock(c4) for _ in range(blocks4)])
+        self.stem = nn.Sequential(
+            nn.PixelUnshuffle(4), conv_bn(48, c4), *[ResBlock(c4) for _ in range(blocks4)]
+        )
         self.down8 = nn.Sequential(conv_bn(c4, c8, stride=2), *[ResBlock(c8) for _ in range(blocks8)])
         self.down16 = nn.Sequential(conv_bn(c8, c16, stride=2), *[ResBlock(c16) for _ in range(blocks16)])
         self.lat16 = conv_bn(c16, c8, k=1)

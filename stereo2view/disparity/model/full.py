@@ -57,7 +57,7 @@ class FullNet(nn.Module):
     def __init__(self, stage1: dict | None = None, completion: dict | None = None, tau: float = 0.3) -> None:
         super().__init__()
         self.stage1 = SemiDenseNet(**(stage1 or {}))
-        feat_dim = self.stage1.features.head.out_channels
+        feat_dim = self.stage1.features.head.out_channels  # type: ignore[union-attr]
         comp = dict(completion or {})
         comp.setdefault("feat_dim", feat_dim)
         self.completion = CompletionNet(**comp)

@@ -34,8 +34,9 @@ def candidate_range(dmin: float, dmax: float) -> tuple[int, int]:
     return math.floor(dmin / SCALE), math.ceil(dmax / SCALE)
 
 
-def _band_correlation(fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int,
-                      block: int = 64) -> torch.Tensor:
+def _band_correlation(
+    fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int, block: int = 64
+) -> torch.Tensor:
     """``c(b, i, x, k) = <fa(i, x), fb(i, x - k)>`` for ``k`` in ``[kmin, kmax]``: ``(B, h, w, D)``.
 
     Column blocks of ``block`` pixels are matched against the window of ``block + D - 1`` columns
@@ -58,8 +59,14 @@ def _band_correlation(fa: torch.Tensor, fb: torch.Tensor, kmin: int, kmax: int,
     return torch.cat(out, 2)  # (B, h, w, D); callers permute (a view) to (B, D, h, w)
 
 
-def cost_volumes(fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale: torch.Tensor,
-                 valid_width: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def cost_volumes(
+    fl: torch.Tensor,
+    fr: torch.Tensor,
+    kmin: int,
+    kmax: int,
+    scale: torch.Tensor,
+    valid_width: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Left- and right-referenced cost volumes ``(B, D, h, w)``, ``D = kmax - kmin + 1``.
 
     ``fl``, ``fr``: ``(B, C, h, w)`` normalised features. ``valid_width``: feature columns that
@@ -113,13 +120,20 @@ def regress(cost: torch.Tensor, kmin: int, keep_log_prob: bool = False) -> Regre
 class SemiDenseNet(nn.Module):
     """Shared feature extractor + correlation + regression, for both reference views."""
 
-    def __init__(self, features: str = "s2d_unet_v1", feature_kwargs: dict | None = None,
-                 init_scale: float = 14.0) -> None:
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def __init__(
+        self, features: str = "s2d_unet_v1", feature_kwargs: dict | None = None, init_scale: float = 14.0
+    ) -> None:
         super().__init__()
         if features not in FEATURE_NETS:
             raise ValueError(f"unknown feature net {features!r}; known: {sorted(FEATURE_NETS)}")
-        self.config = {"features": features, "feature_kwargs": dict(feature_kwargs or {}),
-                       "init_scale": init_scale}
+        self.config = {
+            "features": features,
+            "feature_kwargs": dict(feature_kwargs or {}),
+            "init_scale": init_scale,
+        }
         self.features = FEATURE_NETS[features](**(feature_kwargs or {}))
         self.log_scale = nn.Parameter(torch.tensor(math.log(init_scale)))
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -127,14 +141,15 @@ class SemiDenseNet(nn.Module):
 
     @property
     def divisor(self) -> int:
-        return self.features.divisor
+        return int(self.features.divisor)  # type: ignore[arg-type]
 
     def extract(self, img: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` RGB in [0, 1] (H, W multiples of ``divisor``) -> ``(B, C, H/4, W/4)``."""
         return self.features((img - self.mean) / self.std)
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int,
-                valid_width: int | None = None) -> tuple[Regression, Regression]:
+    def forward(
+        self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int, valid_width: int | None = None
+    ) -> tuple[Regression, Regression]:
         """Training/full-volume path: left- and right-referenced regressions with log-probs."""
         f = self.extract(torch.cat([left, right], 0))
         fl, fr = f.float().chunk(2, 0)
@@ -155,9 +170,17 @@ class SemiDenseNet(nn.Module):
         return self._fast(x)
 
     @torch.inference_mode()
-    def infer(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int,
-              valid_width: int | None = None, max_chunk_bytes: int = 64 << 20,
-              bf16: bool = True, fused: bool = False) -> tuple[Regression, Regression]:
+    def infer(
+        self,
+        left: torch.Tensor,
+        right: torch.Tensor,
+        kmin: int,
+        kmax: int,
+        valid_width: int | None = None,
+        max_chunk_bytes: int = 64 << 20,
+        bf16: bool = True,
+        fused: bool = False,
+    ) -> tuple[Regression, Regression]:
         """Inference path: features in bf16 when asked (autocast, or the folded bf16 copy from
         :meth:`freeze_for_inference` with ``fused=True``), float32 cost in row chunks."""
         if fused:
@@ -171,9 +194,15 @@ class SemiDenseNet(nn.Module):
         return self.regress_features(fl.float(), fr.float(), kmin, kmax, valid_width, max_chunk_bytes)
 
     @torch.inference_mode()
-    def regress_features(self, fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int,
-                         valid_width: int | None = None,
-                         max_chunk_bytes: int = 64 << 20) -> tuple[Regression, Regression]:
+    def regress_features(
+        self,
+        fl: torch.Tensor,
+        fr: torch.Tensor,
+        kmin: int,
+        kmax: int,
+        valid_width: int | None = None,
+        max_chunk_bytes: int = 64 << 20,
+    ) -> tuple[Regression, Regression]:
         """Left- and right-referenced regressions from float32 features ``(B, C, h, w)``, the
         cost volume built and dropped in row chunks of at most ``max_chunk_bytes``."""
         b, _, h, w = fl.shape
@@ -182,14 +211,16 @@ class SemiDenseNet(nn.Module):
         scale = self.log_scale.exp()
         outs_l, outs_r = [], []
         for y in range(0, h, rows):
-            cl, cr = cost_volumes(fl[:, :, y : y + rows], fr[:, :, y : y + rows], kmin, kmax, scale,
-                                  valid_width)
+            cl, cr = cost_volumes(
+                fl[:, :, y : y + rows], fr[:, :, y : y + rows], kmin, kmax, scale, valid_width
+            )
             outs_l.append(regress(cl, kmin))
             outs_r.append(regress(cr, kmin))
 
         def cat(outs: list[Regression]) -> Regression:
-            return Regression(torch.cat([o.disp for o in outs], 1),
-                              torch.cat([o.reliability for o in outs], 1))
+            return Regression(
+                torch.cat([o.disp for o in outs], 1), torch.cat([o.reliability for o in outs], 1)
+            )
 
         return cat(outs_l), cat(outs_r)
 
@@ -199,10 +230,12 @@ def upsample_to_input(reg: Regression, height: int, width: int) -> tuple[torch.T
 
     Bilinear, ``align_corners=False``: feature pixel ``j`` sits at input ``4j + 1.5``.
     """
-    d = F.interpolate(reg.disp.unsqueeze(1) * SCALE, scale_factor=SCALE, mode="bilinear",
-                      align_corners=False)[:, 0, :height, :width]
-    r = F.interpolate(reg.reliability.unsqueeze(1), scale_factor=SCALE, mode="bilinear",
-                      align_corners=False)[:, 0, :height, :width]
+    d = F.interpolate(
+        reg.disp.unsqueeze(1) * SCALE, scale_factor=SCALE, mode="bilinear", align_corners=False
+    )[:, 0, :height, :width]
+    r = F.interpolate(reg.reliability.unsqueeze(1), scale_factor=SCALE, mode="bilinear", align_corners=False)[
+        :, 0, :height, :width
+    ]
     return d, r
 
 

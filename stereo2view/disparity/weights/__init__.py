@@ -42,18 +42,23 @@ def load_weights(name: str, folder: Path | None = None) -> tuple[dict[str, torch
     folder = folder or weights_dir()
     card_path, tensor_path = folder / f"{name}.json", folder / f"{name}.safetensors"
     if not card_path.exists() or not tensor_path.exists():
-        raise S2VError(f"weights for model {name!r} are missing from {folder}; reinstall stereo2view "
-                       f"or retrain with 'stereo2view train' and export the checkpoint")
+        raise S2VError(
+            f"weights for model {name!r} are missing from {folder}; reinstall stereo2view "
+            f"or retrain with 'stereo2view train' and export the checkpoint"
+        )
     card = json.loads(card_path.read_text())
     digest = sha256_of(tensor_path)
     if digest != card.get("sha256"):
-        raise S2VError(f"weights file {tensor_path} is corrupt (sha256 {digest[:12]}… does not match "
-                       f"{str(card.get('sha256'))[:12]}…); reinstall stereo2view")
+        raise S2VError(
+            f"weights file {tensor_path} is corrupt (sha256 {digest[:12]}… does not match "
+            f"{str(card.get('sha256'))[:12]}…); reinstall stereo2view"
+        )
     return load_file(str(tensor_path)), card
 
 
-def export_checkpoint(checkpoint: Path, name: str, dest: Path | None = None,
-                      extra: dict | None = None) -> Path:
+def export_checkpoint(
+    checkpoint: Path, name: str, dest: Path | None = None, extra: dict | None = None
+) -> Path:
     """Write a training checkpoint's model as ``dest/name.safetensors`` + ``name.json``."""
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
     dest = dest or weights_dir()
@@ -63,10 +68,16 @@ def export_checkpoint(checkpoint: Path, name: str, dest: Path | None = None,
     save_file({k: v.contiguous() for k, v in ck["model"].items()}, str(tmp))
     tmp.chmod(0o644)
     tmp.replace(tensor_path)
-    card = {"name": name, "arch": ck.get("arch", "SemiDenseNet"), "config": ck["config"],
-            "sha256": sha256_of(tensor_path),
-            "step": ck["step"], "train_wall_s": round(ck.get("wall", 0.0), 1),
-            "train_config": ck.get("train_config", {}), **(extra or {})}
+    card = {
+        "name": name,
+        "arch": ck.get("arch", "SemiDenseNet"),
+        "config": ck["config"],
+        "sha256": sha256_of(tensor_path),
+        "step": ck["step"],
+        "train_wall_s": round(ck.get("wall", 0.0), 1),
+        "train_config": ck.get("train_config", {}),
+        **(extra or {}),
+    }
     (dest / f"{name}.json").write_text(json.dumps(card, indent=2) + "\n")
     log.info("exported %s (step %d) to %s", checkpoint, ck["step"], tensor_path)
     return tensor_path
