@@ -1,6 +1,10 @@
 """Plot a training run's loss terms and synthetic validation metrics (for the model card).
 
 python scripts/training_curves.py runs/semidense docs/images/semidense_training.png
+python scripts/training_curves.py runs/full docs/images/training/learned_v1.png     # the full model
+
+A run folder of the full model (``stereo2view train full``) is recognised by its loss columns; a
+step logged twice (a run resumed from an earlier checkpoint) keeps its last row.
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ import numpy as np  # noqa: E402
 def _read(path: Path) -> dict[str, np.ndarray]:
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
+    last = {r["step"]: r for r in rows}  # a resumed run repeats steps: keep the last row of each
+    rows = sorted(last.values(), key=lambda r: float(r["step"]))
     out = {}
     for k in rows[0]:
         try:
@@ -35,8 +41,53 @@ def _smooth(y: np.ndarray, n: int = 50) -> np.ndarray:
     return np.convolve(y, k, mode="valid")
 
 
+def full_model(run: Path, out: Path) -> None:
+    """Curves of ``stereo2view train full``: both losses, synthetic validation, dev transfer."""
+    import json
+
+    log = _read(run / "log.csv")
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    steps = log["step"]
+    for key, label in (
+        ("stage1", "stage 1 (l_dvr + l_ur + l_trr)"),
+        ("completion", "completion (smooth L1, px)"),
+    ):
+        y = _smooth(log[key], 100)
+        axes[0].plot(steps[len(steps) - len(y) :], y, label=label)
+    axes[0].set_yscale("log")
+    axes[0].set_xlabel("step")
+    axes[0].set_title("training losses (100-step mean)")
+    axes[0].legend()
+    val_path = run / "val.csv"
+    if val_path.exists():
+        val = _read(val_path)
+        axes[1].plot(val["step"], 100 * val["bad2"], "o-", label="completed map")
+        axes[1].plot(val["step"], 100 * val["bad2_fill"], "s-", label="stage 1, background-filled")
+        axes[1].plot(val["step"], 100 * val["density"], "^-", label="semi-dense density")
+        axes[1].legend()
+    axes[1].set_title("synthetic validation: bad-2 all px (%)")
+    axes[1].set_xlabel("step")
+    dev = run / "dev_transfer.jsonl"
+    if dev.exists():
+        lines = [json.loads(x) for x in dev.read_text().splitlines() if x.strip()]
+        keys = sorted({k for x in lines for k in x["results"] if "/learned/plain" in k})
+        for k in keys:
+            pts = [(x["step"], x["results"][k]["bad2"]) for x in lines if k in x["results"]]
+            axes[2].plot(*zip(*pts, strict=True), "o-", label=k.split("/")[0])
+        axes[2].legend(fontsize=7)
+    axes[2].set_title("dev transfer check: dense bad-2 all px (%)")
+    axes[2].set_xlabel("step")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    print(f"wrote {out}")
+
+
 def main(run: Path, out: Path) -> None:
     log = _read(run / "log.csv")
+    if "completion" in log:
+        full_model(run, out)
+        return
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     steps = log["step"]
     for key, label in (("dvr_l", "l_dvr"), ("ur_l", "l_ur"), ("trr_l", "l_trr"), ("total", "total")):
