@@ -117,7 +117,7 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
     from ..disparity.model.completion import fill_background_torch
 
     net.eval()
-    acc = {"bad2": 0.0, "epe": 0.0, "bad2_fill": 0.0, "density": 0.0}
+    acc = {"bad2": 0.0, "epe": 0.0, "bad2_fill": 0.0, "epe_fill": 0.0, "density": 0.0}
     n = 0
     for b in batches:
         kmin, kmax = candidate_range(*b.drange)
@@ -130,6 +130,7 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
         acc["bad2"] += float(((d - gt).abs() > 2).float().mean())
         acc["epe"] += float((d - gt).abs().mean())
         acc["bad2_fill"] += float(((fill - gt).abs() > 2).float().mean())
+        acc["epe_fill"] += float((fill - gt).abs().mean())
         acc["density"] += float(out.mask_left.float().mean())
         n += 1
     net.train()
@@ -233,7 +234,9 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
                 losses = batch_losses(net, batch)
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+            # Clipped per stage: the completion's px-scale gradients must not shrink stage 1's.
+            torch.nn.utils.clip_grad_norm_(net.stage1.parameters(), 5.0)
+            torch.nn.utils.clip_grad_norm_(net.completion.parameters(), 5.0)
             opt.step()
             step += 1
             now = time.time()
