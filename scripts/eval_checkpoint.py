@@ -26,7 +26,7 @@ def main() -> None:
     ap.add_argument("--datasets", nargs="+", default=list(DEFAULT_SETS))
     ap.add_argument("--sgbm", action="store_true", help="score sgbm in the same run")
     ap.add_argument("--protocols", nargs="+", default=["plain"])
-    ap.add_argument("--upsampling", choices=("convex", "bilinear"), default="convex")
+    ap.add_argument("--upsampling", choices=("convex", "bilinear", "fill"), default="convex")
     args = ap.parse_args()
     import torch
 

@@ -127,8 +127,9 @@ def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]
 class LearnedBackend:
     """Semi-dense stage + completion/refinement (``FullNet``) over any signed range at run time.
 
-    ``device``: ``cpu``, ``cuda`` or ``auto``. ``upsampling``: ``convex`` (learned, the default) or
-    ``bilinear`` (to measure what the learned refinement is worth). Frames above ``max_pixels``
+    ``device``: ``cpu``, ``cuda`` or ``auto``. ``upsampling``: ``convex`` (learned, the default),
+    ``bilinear`` (to measure what the learned refinement is worth) or ``fill`` (no completion: the
+    background-filled stage-1 map, to measure what stage 2 is worth). Frames above ``max_pixels``
     run in full-width row strips with ``overlap`` shared rows (linear blend), so memory stays
     bounded at 4K.
     """
@@ -165,8 +166,8 @@ class LearnedBackend:
             self.net.stage1.freeze_for_inference()
             self.net.completion.freeze_for_inference()
         self.max_pixels, self.overlap = max_pixels, overlap
-        if upsampling not in ("convex", "bilinear"):
-            raise ValueError(f"upsampling must be 'convex' or 'bilinear', got {upsampling!r}")
+        if upsampling not in ("convex", "bilinear", "fill"):
+            raise ValueError(f"upsampling must be 'convex', 'bilinear' or 'fill', got {upsampling!r}")
         self.net.completion.upsampling = upsampling
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 

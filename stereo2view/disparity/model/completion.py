@@ -129,7 +129,7 @@ class CompletionNet(nn.Module):
         self, feat_dim: int = 32, c4: int = 32, c8: int = 48, c16: int = 64, c32: int = 96, c2: int = 16
     ) -> None:
         super().__init__()
-        self.upsampling = "convex"  # or "bilinear" (evaluation only)
+        self.upsampling = "convex"  # or "bilinear" / "fill" (evaluation only)
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
         self.enc8 = nn.Sequential(conv_bn(c4, c8, stride=2), ResBlock(c8))
@@ -210,8 +210,10 @@ class CompletionNet(nn.Module):
         out2 = base2 + r2  # (B, 1, 2h, 2w), normalised
         if self.upsampling == "convex":
             full = convex_upsample2(out2, upw)  # (B, 1, 4h, 4w), normalised
-        else:  # the plain alternative, kept to measure what the learned upsampling is worth
+        elif self.upsampling == "bilinear":  # the plain alternative: what the learned upsampling is worth
             full = _up2(out2)
+        else:  # "fill": no learned residual at all, the filled stage-1 map (what stage 2 is worth)
+            full = _up2(base2)
 
         def to_px(xn: torch.Tensor) -> torch.Tensor:  # (B, 1, h_s, w_s) normalised -> (B, h_s, w_s) px
             return (xn[:, 0] * s + c) * SCALE
