@@ -148,3 +148,19 @@ def test_fused_bf16_inference_copy_matches_float():
         fast = net(_inputs(seed=4), fused=True).full
     assert fast.dtype == torch.float32
     assert (fast - ref).abs().mean() < 0.05 * ref.abs().mean()
+
+
+def test_outliers_of_the_filled_map_are_not_clipped():
+    # A near object far outside the robust spread of a flat background keeps its disparity.
+    d = torch.zeros(1, 16, 24)
+    d[:, 4:8, 4:8] = 40.0  # feature px: 160 input px, ~20 spreads from the centre
+    inp = CompletionInputs(
+        d,
+        torch.ones(1, 16, 24, dtype=torch.bool),
+        torch.ones(1, 16, 24),
+        torch.zeros(1, 32, 16, 24),
+        torch.rand(1, 3, 64, 96),
+    )
+    with torch.no_grad():
+        out = CompletionNet().eval()(inp, with_scales=True)
+    assert float(out.scales[3][0, 5, 5]) == pytest.approx(160.0, abs=1e-3)

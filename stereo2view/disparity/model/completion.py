@@ -192,10 +192,12 @@ class CompletionNet(nn.Module):
             return ((x - c) / s).clamp(-CLAMP, CLAMP)
 
         img = (inp.image - self.mean) / self.std
-        base4 = norm(filled).unsqueeze(1)  # (B, 1, h, w), normalised
+        # The filled map the outputs start from is not clipped (a near object far from the centre
+        # must keep its value); only the network's inputs are.
+        base4 = ((filled - c) / s).unsqueeze(1)  # (B, 1, h, w), normalised
         x = torch.cat(
             [
-                base4,
+                base4.clamp(-CLAMP, CLAMP),
                 norm(d_init).unsqueeze(1),
                 (norm(d_init) * mask).unsqueeze(1),
                 mask.unsqueeze(1).to(d_init.dtype),
