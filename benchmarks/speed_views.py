@@ -12,7 +12,9 @@ machine). Disparity estimation is excluded throughout.
   into the quilt frame. Old: every view at 1920x1080, tiled into a 15360x6480 quilt (what
   ``--preset lookingglass`` did); new: ``--quilt portrait`` (views rendered at the tile).
 
-    python benchmarks/speed_views.py [--repeat 3] [--old-rev cb486cc]
+``--also REV`` adds a third column (e.g. the first compiled kernel, ``e7167e9``).
+
+    python benchmarks/speed_views.py [--repeat 3] [--old-rev cb486cc] [--also e7167e9]
 """
 
 from __future__ import annotations
@@ -43,15 +45,16 @@ P9 = [float(p) for p in np.linspace(-0.25, 1.25, 9)]
 P48 = [i / 47 for i in range(48)]
 
 
-def old_package(rev: str, into: Path):
+def old_package(rev: str, into: Path, name: str = "s2v_old"):
+    """``stereo2view`` at ``rev`` imported as package ``name``: (views module, layouts module)."""
     data = subprocess.run(
         ["git", "-C", str(ROOT), "archive", rev, "stereo2view"], check=True, capture_output=True
     ).stdout
     with tarfile.open(fileobj=BytesIO(data)) as t:
         t.extractall(into, filter="data")
-    (into / "stereo2view").rename(into / "s2v_old")
+    (into / "stereo2view").rename(into / name)
     sys.path.insert(0, str(into))
-    return importlib.import_module("s2v_old.synthesis.views"), importlib.import_module("s2v_old.io.layouts")
+    return importlib.import_module(f"{name}.synthesis.views"), importlib.import_module(f"{name}.io.layouts")
 
 
 def best(fn, repeat: int) -> dict:
@@ -70,15 +73,26 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--old-rev", default="cb486cc")
+    ap.add_argument(
+        "--also",
+        metavar="REV",
+        help="also time the package at REV (e.g. an intermediate commit), reported as 'also'; its quilt "
+        "is rendered at the tile size when REV has stereo2view.displays",
+    )
     ap.add_argument("--skip-old-quilt", action="store_true", help="the old 48 full-size views take ~15 s")
     args = ap.parse_args(argv)
     pair, disp, source = frame()
     res: dict = {"size": f"{pair.width}x{pair.height}", "input": source}
     with tempfile.TemporaryDirectory() as tmp:
-        old_views, old_layouts = old_package(args.old_rev, Path(tmp))
-        synthesize_views(pair, disp, [0.5])  # compile / warm up
-        old_views.synthesize_views(pair, disp, [0.5])
-        for tag, fn in (("old", old_views.synthesize_views), ("new", synthesize_views)):
+        old_views, old_layouts = old_package(args.old_rev, Path(tmp) / "old")
+        runs = [("old", old_views.synthesize_views), ("new", synthesize_views)]
+        if args.also:
+            also_views, _ = old_package(args.also, Path(tmp) / "also", "s2v_also")
+            runs.insert(1, ("also", also_views.synthesize_views))
+            res["also_rev"] = args.also
+        for _, fn in runs:  # compile / warm up
+            fn(pair, disp, [0.5])
+        for tag, fn in runs:
             t2 = best(lambda fn=fn: fn(pair, disp, P2), args.repeat)
             t9 = best(lambda fn=fn: fn(pair, disp, P9), args.repeat)
             res[tag] = {
@@ -96,6 +110,17 @@ def main(argv=None) -> int:
             vs = old_views.synthesize_views(pair, disp, P48)
             return old_layouts.quilt([v.image for v in vs], 8, 6)[0]
 
+        if args.also:
+            also_displays = importlib.import_module("s2v_also.displays")  # a REV without it fails here
+
+            def also_quilt():
+                p, d = also_displays.resize_for_views(pair, disp, spec.render_size)
+                return also_displays.compose_quilt(
+                    [v.image for v in also_views.synthesize_views(p, d, P48)], spec
+                )
+
+            also_quilt()
+            res["also"]["quilt_48_s"] = {k: round(v, 3) for k, v in best(also_quilt, args.repeat).items()}
         q = new_quilt()
         res["new"]["quilt_48_s"] = {k: round(v, 3) for k, v in best(new_quilt, args.repeat).items()}
         res["new"]["quilt_size"] = (
@@ -107,6 +132,9 @@ def main(argv=None) -> int:
     for k in ("wall", "cpu"):
         o, n = res["old"]["per_extra_view_s"][k], res["new"]["per_extra_view_s"][k]
         res.setdefault("speedup_per_extra_view", {})[k] = round(o / max(n, 1e-9), 1)
+        if args.also:
+            a = res["also"]["per_extra_view_s"][k]
+            res.setdefault("speedup_per_extra_view_vs_also", {})[k] = round(a / max(n, 1e-9), 1)
     print(json.dumps(res, indent=1))
     return 0
 

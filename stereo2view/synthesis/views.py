@@ -172,58 +172,61 @@ def _prepare(pair: StereoPair, disp: Disparity, cfg: SynthesisConfig) -> _FrameS
 
 
 def _render_compiled(
-    src: _FrameSources, position: float, cfg: SynthesisConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """One view with the compiled kernel: ``(image, holes)`` (``"inpaint"`` holes refilled here)."""
-    from .kernels import render_view_kernel
+    src: _FrameSources, positions: list[float], cfg: SynthesisConfig
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """All ``positions`` in one kernel call: ``(image, holes)`` per view (``"inpaint"`` holes
+    refilled here). The images are views into one ``(V, H, W, 3)`` array."""
+    from .kernels import render_views_kernel
 
     left = src.arrays[0]
     h, w = left.shape[:2]
-    image = np.empty((h, w, 3), np.float32)
-    state = np.empty((h, w), np.uint8)
-    depth = np.empty((h, w), np.float32)
-    trim = cfg.extrap_trim if not 0.0 <= position <= 1.0 else 0
-    render_view_kernel(
+    nv = len(positions)
+    images = np.empty((nv, h, w, 3), np.float32)
+    state = np.empty((nv, h, w), np.uint8)
+    inpaint = cfg.hole_fill == "inpaint"
+    depth = np.empty((nv, h, w) if inpaint else (0, 0, 0), np.float32)
+    trims = np.array([cfg.extrap_trim if not 0.0 <= p <= 1.0 else 0 for p in positions], np.int32)
+    render_views_kernel(
         *src.arrays,
-        np.float32(position),
+        np.asarray(positions, np.float32),
+        trims,
         np.float32(cfg.edge_tol),
         np.float32(cfg.z_tol),
         np.float32(cfg.agree_tol),
         int(cfg.hole_blend),
-        int(trim),
-        image,
+        images,
         state,
         depth,
     )
-    holes = state == 1
-    empty = holes.all(axis=1)
-    if empty.any():  # rows no source saw: the nearest row that has pixels (as fill_holes does)
-        good = np.flatnonzero(~empty)
-        if good.size == 0:
-            logger.warning("view has no visible pixel; filling with black")
-            image[:] = 0.0
-        else:
-            rows = np.flatnonzero(empty)
-            pick = good[np.abs(good[None, :] - rows[:, None]).argmin(axis=1)]
-            image[rows] = image[pick]
-    if cfg.hole_fill == "inpaint" and holes.any():
-        image = fill_holes(image, state > 0, depth, "inpaint", cfg.hole_blend)
-    return image, holes
+    out = []
+    for v in range(nv):
+        image, holes = images[v], state[v] == 1
+        empty = holes.all(axis=1)
+        if empty.any():  # rows no source saw: the nearest row that has pixels (as fill_holes does)
+            good = np.flatnonzero(~empty)
+            if good.size == 0:
+                logger.warning("view has no visible pixel; filling with black")
+                image[:] = 0.0
+            else:
+                rows = np.flatnonzero(empty)
+                pick = good[np.abs(good[None, :] - rows[:, None]).argmin(axis=1)]
+                image[rows] = image[pick]
+        if inpaint and holes.any():
+            image = fill_holes(image, state[v] > 0, depth[v], "inpaint", cfg.hole_blend)
+        out.append((image, holes))
+    return out
 
 
-def _render(pair: StereoPair, src: _FrameSources | None, position: float, cfg: SynthesisConfig) -> View:
-    if position in (0.0, 1.0):
-        image = pair.left if position == 0.0 else pair.right
-        return View(image=image.copy(), holes=np.zeros(image.shape[:2], bool), position=position)
-    assert src is not None
-    if cfg.engine == "compiled":
-        image, holes = _render_compiled(src, position, cfg)
-    else:
-        wl = warp_prepared(src.left, position, cfg.z_tol)
-        wr = warp_prepared(src.right, position - 1.0, cfg.z_tol)
-        image, holes, depth = blend_warps(wl, wr, position, cfg.agree_tol)
-        image = fill_holes(image, holes, depth, cfg.hole_fill, cfg.hole_blend)
-    logger.debug("view %.3f: %.2f%% holes filled", position, 100.0 * holes.mean())
+def _copy_view(pair: StereoPair, position: float) -> View:
+    image = pair.left if position == 0.0 else pair.right
+    return View(image=image.copy(), holes=np.zeros(image.shape[:2], bool), position=position)
+
+
+def _render_numpy(src: _FrameSources, position: float, cfg: SynthesisConfig) -> View:
+    wl = warp_prepared(src.left, position, cfg.z_tol)
+    wr = warp_prepared(src.right, position - 1.0, cfg.z_tol)
+    image, holes, depth = blend_warps(wl, wr, position, cfg.agree_tol)
+    image = fill_holes(image, holes, depth, cfg.hole_fill, cfg.hole_blend)
     return View(image=image, holes=holes, position=position)
 
 
@@ -233,7 +236,8 @@ def synthesize_views(
     """:func:`synthesize_view` for each of ``positions``, in order.
 
     The position-independent work (edge weights, surface connectivity of both views) is done once
-    for the frame, so each further view costs only its two warps, the blend and the hole filling.
+    for the frame, so each further view costs only its two warps, the blend and the hole filling;
+    the compiled engine renders all views of the frame in one parallel pass over the rows.
     """
     cfg = cfg or SynthesisConfig()
     positions = [float(p) for p in positions]
@@ -244,5 +248,27 @@ def synthesize_views(
         raise S2VError(
             f"disparity is {disp.shape[1]}x{disp.shape[0]} but the frame is {pair.width}x{pair.height}"
         )
-    src = _prepare(pair, disp, cfg) if any(p not in (0.0, 1.0) for p in positions) else None
-    return [_render(pair, src, p, cfg) for p in positions]
+    novel = [p for p in positions if p not in (0.0, 1.0)]
+    rendered: dict[float, View] = {}
+    if novel:
+        src = _prepare(pair, disp, cfg)
+        if cfg.engine == "compiled":
+            uniq = list(dict.fromkeys(novel))
+            for p, (image, holes) in zip(uniq, _render_compiled(src, uniq, cfg), strict=True):
+                rendered[p] = View(image=image, holes=holes, position=p)
+        else:
+            for p in dict.fromkeys(novel):
+                rendered[p] = _render_numpy(src, p, cfg)
+        for p, v in rendered.items():
+            logger.debug("view %.3f: %.2f%% holes filled", p, 100.0 * v.holes.mean())
+    out, seen = [], set()
+    for p in positions:
+        if p in (0.0, 1.0):
+            out.append(_copy_view(pair, p))
+        elif p in seen:  # a repeated position gets its own copy
+            v = rendered[p]
+            out.append(View(image=v.image.copy(), holes=v.holes.copy(), position=p))
+        else:
+            seen.add(p)
+            out.append(rendered[p])
+    return out

@@ -104,3 +104,40 @@ def test_middlebury_midpoint_psnr_with_gt_disparity(scene, dev_data):
     v = synthesize_view(pair, make_disp(*maps), 0.5)
     mse = float(np.mean((v.image - rgb("view3.png")) ** 2))
     assert 10 * np.log10(1 / mse) > 33.5  # measured 34.3 dB
+
+
+def layered_scene(h=40, w=96, seed=5):
+    """Textured background at d = -3 with a slanted near box (d 6..9): depth edges both ways."""
+    rng = np.random.default_rng(seed)
+    left = rng.uniform(0, 1, (h, w, 3)).astype(np.float32)
+    right = rng.uniform(0, 1, (h, w, 3)).astype(np.float32)
+    dl = np.full((h, w), -3.0, np.float32)
+    dl[8:30, 30:60] = np.linspace(6, 9, 30, dtype=np.float32)[None, :]
+    dr = np.full((h, w), -3.0, np.float32)
+    dr[8:30, 24:52] = np.linspace(6, 9, 28, dtype=np.float32)[None, :]
+    return StereoPair(left, right), make_disp(dl, dr)
+
+
+@pytest.mark.parametrize("hole_blend", [0, 2])
+def test_compiled_engine_matches_numpy_reference(hole_blend):
+    pair, disp = layered_scene()
+    positions = [0.3, -0.25, 0.5, 1.25, 0.8]
+    fast = synthesize_views(pair, disp, positions, SynthesisConfig(hole_blend=hole_blend))
+    ref = synthesize_views(pair, disp, positions, SynthesisConfig(hole_blend=hole_blend, engine="numpy"))
+    for f, r in zip(fast, ref, strict=True):
+        assert f.position == r.position
+        assert np.array_equal(f.holes, r.holes)
+        assert f.holes.any() or 0 <= f.position <= 1  # extrapolation opens holes
+        err = np.abs(f.image - r.image)
+        assert err.mean() < 1e-4 and err.max() < 0.1  # same model; float order differs at mixed pixels
+
+
+def test_views_of_one_call_equal_views_rendered_alone():
+    pair, disp = layered_scene()
+    positions = [0.25, 1.25, 0.25, 0.0, 0.75]
+    together = synthesize_views(pair, disp, positions)
+    for p, v in zip(positions, together, strict=True):
+        alone = synthesize_view(pair, disp, p)
+        assert v.position == p
+        assert np.array_equal(v.image, alone.image) and np.array_equal(v.holes, alone.holes)
+    assert together[0].image is not together[2].image  # a repeated position is its own array
