@@ -1,13 +1,16 @@
 """Temporal stability of the disparity (and the middle view) before/after the temporal filter.
 
-Two clips: the generated moving-layers sequence with exact signed GT
-(:func:`stereo2view.synthetic.moving_layers_sequence`, static camera, sensor noise) and
-the first frames of a real SBS clip (default ../shared/data/dev/sbs3d/MaryOculus.mp4, downscaled).
+Three clips: the generated moving-layers sequence with exact signed GT
+(:func:`stereo2view.synthetic.moving_layers_sequence`, sensor noise), once with a static
+camera (``generated``) and once with a camera pan of ``--pan`` px/frame (``panning``: flicker is
+measured at the same scene point, i.e. frame ``t - 1`` resampled at ``x + pan``), and the first
+frames of a real SBS clip (default ../shared/data/dev/sbs3d/MaryOculus.mp4, downscaled).
 For each backend and filter setting it prints flicker (mean |d_t - d_{t-1}| px at static pixels,
 see :mod:`stereo2view.evaluation.temporal`), EPE / bad-2 against GT (generated clip), and the
 flicker of the synthesized middle view (grey levels in [0, 1] x 255) at the same pixels.
 
-    python benchmarks/temporal_stability.py [--video PATH] [--frames 24] [--scale 0.25] > out.json
+    python benchmarks/temporal_stability.py [--video PATH] [--frames 24] [--scale 0.25] [--pan 1.5]
+        [--backends sgbm] [--no-real] > out.json
 """
 
 from __future__ import annotations
@@ -38,8 +41,9 @@ from stereo2view.types import DisparityRange, StereoPair
 DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared/data/dev/sbs3d/MaryOculus.mp4"
 SETTINGS = {
     "off": None,
-    "on": TemporalConfig(mode="on"),
-    "on+flow": TemporalConfig(mode="on", flow=True),
+    "on-noflow": TemporalConfig(mode="on", flow=False),  # the filter before motion compensation
+    "on+flow-always": TemporalConfig(mode="on", flow=True, flow_select=0.0),  # flow, no selection
+    "on": TemporalConfig(mode="on"),  # the default: flow with per-pixel selection
 }
 
 
@@ -55,7 +59,7 @@ def real_pairs(path: Path, frames: int, scale: float) -> list[StereoPair]:
     return out
 
 
-def run_clip(pairs, drange, backends, gts=None, static=None) -> dict:
+def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
     res = {}
     for name in backends:
         backend = create_backend(name)
@@ -72,8 +76,8 @@ def run_clip(pairs, drange, backends, gts=None, static=None) -> dict:
             lefts = [d.left for d in disps]
             views = [synthesize_views(p, d, [0.5])[0].image * 255 for p, d in zip(pairs, disps, strict=True)]
             row = {
-                **flicker(lefts, static),
-                "view_flicker": flicker(views, static)["flicker"],
+                **flicker(lefts, static, pan),
+                "view_flicker": flicker(views, static, pan)["flicker"],
                 "filter_ms": round(filt_ms, 2),
                 "estimate_ms": round(1000 * est_s, 1),
             }
@@ -92,27 +96,33 @@ def main(argv=None) -> int:
         "--range", nargs=2, type=float, default=(-24, 24), help="search range of the real clip (scaled px)"
     )
     ap.add_argument("--backends", default="sgbm,semidense")
+    ap.add_argument("--pan", type=float, default=1.5, help="camera pan of the panning clip, px/frame")
+    ap.add_argument("--no-real", action="store_true", help="skip the real clip")
     args = ap.parse_args(argv)
     backends = args.backends.split(",")
     report: dict = {}
 
-    seq = moving_layers_sequence(frames=args.frames)
-    pairs = [StereoPair(l, r, index=i) for i, (l, r) in enumerate(zip(seq.left, seq.right, strict=True))]
-    static = [np.zeros_like(seq.gt[0], bool)] + [
-        static_mask_from_gt(seq.gt[t - 1], seq.gt[t]) for t in range(1, len(seq.gt))
-    ]
-    lo, hi = seq.range
-    gt_views = [
-        synthesize_views(p, _gt_disp(g, p), [0.5])[0].image * 255 for p, g in zip(pairs, seq.gt, strict=True)
-    ]
-    report["generated"] = {
-        "clip": f"moving layers {pairs[0].width}x{pairs[0].height}, {len(pairs)} frames, noise 0.015, "
-        f"GT {lo:g}..{hi:g} px",
-        "gt_view_flicker": round(flicker(gt_views, static)["flicker"], 4),
-        **run_clip(pairs, DisparityRange(np.floor(lo) - 4, np.ceil(hi) + 4), backends, seq.gt, static),
-    }
+    for key, pan in (("generated", 0.0), ("panning", args.pan)):
+        seq = moving_layers_sequence(frames=args.frames, pan=pan)
+        pairs = [StereoPair(l, r, index=i) for i, (l, r) in enumerate(zip(seq.left, seq.right, strict=True))]
+        static = [np.zeros_like(seq.gt[0], bool)] + [
+            static_mask_from_gt(seq.gt[t - 1], seq.gt[t], pan=pan) for t in range(1, len(seq.gt))
+        ]
+        lo, hi = seq.range
+        gt_views = [
+            synthesize_views(p, _gt_disp(g, p), [0.5])[0].image * 255
+            for p, g in zip(pairs, seq.gt, strict=True)
+        ]
+        report[key] = {
+            "clip": f"moving layers {pairs[0].width}x{pairs[0].height}, {len(pairs)} frames, noise 0.015, "
+            f"GT {lo:g}..{hi:g} px, camera pan {pan:g} px/frame",
+            "gt_view_flicker": round(flicker(gt_views, static, pan)["flicker"], 4),
+            **run_clip(
+                pairs, DisparityRange(np.floor(lo) - 4, np.ceil(hi) + 4), backends, seq.gt, static, pan
+            ),
+        }
 
-    if args.video.is_file():
+    if args.video.is_file() and not args.no_real:
         pairs = real_pairs(args.video, args.frames, args.scale)
         static = [np.zeros(pairs[0].left.shape[:2], bool)] + [
             static_mask_from_images(pairs[t - 1].left, pairs[t].left) for t in range(1, len(pairs))

@@ -83,8 +83,8 @@ def add_setting(group, s: Setting) -> None:
     kw: dict = {"dest": s.key, "help": s.help_text()}
     if s.metavar is not None:
         kw["metavar"] = s.metavar
-    if s.kind == "bool":
-        kw["action"] = "store_true"
+    if s.kind == "bool":  # a setting that is on by default can be turned off: --no-<flag>
+        kw["action"] = argparse.BooleanOptionalAction if s.default is True else "store_true"
     elif s.kind == "options":
         kw["action"] = "append"
     elif s.kind in ("floats", "range"):  # one float per argument; the setting parser checks the rest

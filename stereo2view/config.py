@@ -295,10 +295,20 @@ class TemporalConfig(_Checked):
         help="Gaussian sigma (px) applied before the change test",
     )
     flow: bool = setting(
-        False,
+        True,
         key="temporal_flow",
         name="flow",
-        help="motion-compensate the history with dense optical flow (for camera motion)",
+        help="motion-compensate the history with dense optical flow (camera pans and dollies; "
+        "--no-temporal-flow: off)",
+    )
+    flow_select: float = setting(
+        1.5,
+        key="temporal_flow_select",
+        name="flow_select",
+        minimum=0,
+        metavar="F",
+        help="the motion-compensated history is taken where its colour residual times F is below "
+        "the unmoved history's (static content keeps its history); 0 = always compensated",
     )
 
     def active_for(self, source_kind: str) -> bool:

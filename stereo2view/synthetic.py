@@ -221,12 +221,18 @@ def moving_layers_sequence(
     layers: Sequence[LayerSpec] = DEFAULT_LAYERS,
     noise: float = 0.015,
     seed: int = 0,
+    pan: float = 0.0,
 ) -> MovingLayers:
     """Render the sequence (module docstring). ``background``: disparity at the top and bottom
-    rows (linear in the row). ``noise``: std of the per-frame Gaussian sensor noise."""
+    rows (linear in the row). ``noise``: std of the per-frame Gaussian sensor noise. ``pan``: a
+    camera pan, px per frame the whole picture moves left (sub-pixel allowed; a rotation about the
+    vertical axis, so disparities do not change); the moving layers move on top of it."""
+    if pan < 0:
+        raise ValueError(f"pan must be >= 0 (the picture moves left), got {pan}")
     rng = np.random.default_rng(seed)
     pad = int(np.ceil(max(abs(background[0]), abs(background[1]), *(abs(ly.d) for ly in layers)))) + 2
-    bg_tex = multiscale_noise(rng, height, width + 2 * pad, 1.0)
+    pan_px = int(np.ceil(pan * frames)) + 1
+    bg_tex = multiscale_noise(rng, height, width + 2 * pad + pan_px, 1.0)
     d_bg = np.linspace(background[0], background[1], height, dtype=np.float32)  # (H,)
     tex = [multiscale_noise(rng, ly.h, ly.w, ly.contrast) for ly in layers]
     order = np.argsort([ly.d for ly in layers])  # far to near: nearer layers painted last
@@ -243,7 +249,7 @@ def moving_layers_sequence(
         for eye in ("left", "right"):
             # view pixel x shows the surface point at left-view x_L = x + d (right eye) or x (left)
             mx = np.broadcast_to(
-                xs[None, :] + pad + (d_bg[:, None] if eye == "right" else 0), (height, width)
+                xs[None, :] + pad + pan * t + (d_bg[:, None] if eye == "right" else 0), (height, width)
             )
             my = np.broadcast_to(np.arange(height, dtype=np.float32)[:, None], (height, width))
             img = cv2.remap(
@@ -256,7 +262,7 @@ def moving_layers_sequence(
             gt = np.repeat(d_bg[:, None], width, axis=1)
             for k in order:
                 ly = layers[k]
-                x0 = ly.x + ly.vx * t
+                x0 = ly.x + ly.vx * t - pan * t
                 u = xs + (ly.d if eye == "right" else 0.0) - x0  # layer-texture column, float
                 cols = (u >= 0) & (u <= ly.w - 1)
                 if not cols.any():

@@ -12,9 +12,17 @@ accumulated history weight ``Hw`` per pixel. For each new estimate ``d`` with co
 
 so a static, confidently estimated pixel is an exponential moving average with new-frame weight
 ``1 / (1 + memory)``, while pixels whose image changed take the new estimate at once. A frame
-whose mean change exceeds ``cut`` (a shot cut, a flash) drops the whole history. With ``flow`` the
-history is first warped by dense optical flow (DIS) from the new frame to the previous one, so a
-camera pan is filtered too.
+whose mean change exceeds ``cut`` (a shot cut, a flash) drops the whole history.
+
+Camera motion (``flow``, on by default): the history is motion-compensated with dense optical flow
+(OpenCV DIS, preset FAST, computed on the left view at most ``_FLOW_MAX_WIDTH`` px wide) from the
+new frame to the previous one; the right map uses the same flow. Per pixel, the compensated
+history is used only where it matches the new image better than the uncompensated one by the
+factor ``flow_select`` (7x7 mean of the colour residual), so static content keeps its history
+unresampled and flow noise cannot blur it; the change test above then gates what remains, so a
+misregistered moving edge forgets its history instead of smearing. On the generated clips
+(``benchmarks/temporal_stability.py``, sgbm) a 1.5 px/frame pan flickers 0.36x the unfiltered
+estimate (0.70x without flow) for +0.27 pp bad-2, and a static camera as without flow.
 
 Convention: ``d = x_L - x_R`` px (both maps, see :class:`stereo2view.types.Disparity`); the
 confidence and valid masks are passed through unchanged (they describe the new frame's estimate).
@@ -39,6 +47,7 @@ __all__ = ["TemporalFilter", "intensity_change"]
 
 _CONF_FLOOR = np.float32(0.05)
 _DILATE = np.ones((5, 5), np.uint8)
+_FLOW_MAX_WIDTH = 960  # px: wider frames get their flow from a downscaled copy (1080p: 15 ms, not 80)
 
 
 def _grey(img: np.ndarray, blur: float) -> np.ndarray:
@@ -47,9 +56,26 @@ def _grey(img: np.ndarray, blur: float) -> np.ndarray:
     return cv2.GaussianBlur(img, (0, 0), blur) if blur > 0 else img
 
 
+def _absdiff_max(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(H, W)`` largest channel of ``|a - b|`` for ``(H, W, 3)`` float32 images (OpenCV: numpy's
+    ``max(axis=2)`` over 3 channels is ~20x slower)."""
+    c0, c1, c2 = cv2.split(cv2.absdiff(a, b))
+    return cv2.max(cv2.max(c0, c1), c2)
+
+
 def _change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(H, W)`` max over channels of |a - b|, dilated 5x5."""
-    return cv2.dilate(np.abs(a - b).max(axis=2), _DILATE)
+    return cv2.dilate(_absdiff_max(a, b), _DILATE)
+
+
+def _residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(H, W)`` local (7x7 box) mean of the per-pixel largest channel change ``|a - b|``."""
+    return cv2.blur(_absdiff_max(a, b), (7, 7))
+
+
+def _mean_grey(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 mean of the three channels."""
+    return cv2.transform(img, np.full((1, 3), 1.0 / 3.0, np.float32))
 
 
 def intensity_change(prev: np.ndarray, cur: np.ndarray, blur: float = 1.0) -> np.ndarray:
@@ -80,11 +106,23 @@ class _Side:
             return d
         g_prev, d_prev, w_prev = self.grey, self.d, self.w
         if flow is not None:  # history warped onto the new frame's pixels
-            g_prev = cv2.remap(g_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            d_prev = cv2.remap(d_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            w_prev = cv2.remap(
+            g_f = cv2.remap(g_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            d_f = cv2.remap(d_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            w_f = cv2.remap(
                 w_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
             )
+            if cfg.flow_select:
+                # Per pixel, the history that matches the new image better: motion-compensated or
+                # as it was (static content keeps its unresampled history; flow noise cannot blur it).
+                r0 = _residual(grey, g_prev)
+                rf = _residual(grey, g_f)
+                use = rf * np.float32(cfg.flow_select) < r0
+                m = use.view(np.uint8)
+                g_prev, d_prev, w_prev = g_prev.copy(), d_prev.copy(), w_prev.copy()
+                for dst, src in ((g_prev, g_f), (d_prev, d_f), (w_prev, w_f)):
+                    cv2.copyTo(src, m, dst)
+            else:
+                g_prev, d_prev, w_prev = g_f, d_f, w_f
         change = _change(grey, g_prev)
         z = np.square(change * np.float32(1.0 / cfg.change))
         if cfg.jump > 0:  # a disparity step the image did not show (low contrast edge): trust it
@@ -121,11 +159,19 @@ class TemporalFilter:
         if not self.cfg.flow or self._prev_left is None or self._prev_left.shape != cur.shape:
             return None
         if self._dis is None:
-            self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
-        a = np.clip(cur * 255, 0, 255).astype(np.uint8)
-        b = np.clip(self._prev_left * 255, 0, 255).astype(np.uint8)
-        f = self._dis.calc(a, b, None)  # (H, W, 2): cur(x) ~ prev(x + f)
+            self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
         h, w = cur.shape
+        k = max(1, int(np.ceil(w / _FLOW_MAX_WIDTH)))  # flow on a k-times smaller copy (cost)
+        small = (w // k, h // k)
+        a, b = (
+            np.clip(
+                (cv2.resize(g, small, interpolation=cv2.INTER_AREA) if k > 1 else g) * 255, 0, 255
+            ).astype(np.uint8)
+            for g in (cur, self._prev_left)
+        )
+        f = self._dis.calc(a, b, None)  # (h/k, w/k, 2): cur(x) ~ prev(x + f)
+        if k > 1:
+            f = cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(w / small[0])
         xx, yy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
         return np.dstack([xx + f[..., 0], yy + f[..., 1]])
 
@@ -134,7 +180,8 @@ class TemporalFilter:
             raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
         cfg = self.cfg
         gl, gr = _grey(pair.left, cfg.blur), _grey(pair.right, cfg.blur)
-        flow = self._flow(pair.left.mean(axis=2))
+        cur_grey = _mean_grey(pair.left)
+        flow = self._flow(cur_grey)
         cut = False
         if self._left.grey is not None and self._left.grey.shape == gl.shape:
             prev = self._left.grey
@@ -150,5 +197,5 @@ class TemporalFilter:
         left = self._left.step(gl, disp.left, disp.confidence, cfg, cut, flow)
         # The right map's flow is taken as the left one's (same motion, shifted by the disparity).
         right = self._right.step(gr, disp.right, disp.confidence_right, cfg, cut, flow)
-        self._prev_left = pair.left.mean(axis=2)
+        self._prev_left = cur_grey
         return replace(disp, left=left, right=right)

@@ -7,7 +7,7 @@ import pytest
 
 from stereo2view.config import TemporalConfig, build_config
 from stereo2view.errors import S2VError
-from stereo2view.evaluation.temporal import flicker, static_mask_from_gt
+from stereo2view.evaluation.temporal import flicker, shift_prev, static_mask_from_gt
 from stereo2view.synthetic import moving_layers_sequence
 from stereo2view.temporal import TemporalFilter
 from stereo2view.types import Disparity, DisparityRange, StereoPair
@@ -83,3 +83,35 @@ def test_temporal_setting_and_auto_mode(tmp_path):
     assert auto.active_for("video") and auto.active_for("frames") and not auto.active_for("pair")
     with pytest.raises(S2VError, match="--temporal"):
         TemporalConfig(mode="maybe")
+
+
+def test_shift_prev_is_the_scene_point_of_a_pan():
+    a = np.arange(5 * 8, dtype=np.float32).reshape(5, 8)
+    s = shift_prev(a, 2.0)
+    assert np.array_equal(s[:, :6], a[:, 2:]) and np.isnan(s[:, 6:]).all()
+    assert np.allclose(shift_prev(a, 0.5)[:, :7], (a[:, :7] + a[:, 1:]) / 2)
+
+
+def test_pan_flicker_is_removed_by_the_motion_compensated_filter():
+    """Camera pan of 1.5 px/frame, GT + per-frame noise as the estimate: at the same scene point the
+    flow-compensated history flickers much less than the uncompensated one and stays unbiased."""
+    pan = 1.5
+    seq = moving_layers_sequence(frames=12, width=128, height=72, pan=pan, noise=0.01)
+    rng = np.random.default_rng(1)
+    static = [None] + [static_mask_from_gt(seq.gt[t - 1], seq.gt[t], pan=pan) for t in range(1, 12)]
+    results = {}
+    for flow in (False, True):
+        f = TemporalFilter(TemporalConfig(mode="on", flow=flow))
+        outs = []
+        for t in range(12):
+            d = (seq.gt[t] + 0.3 * rng.standard_normal(seq.gt[t].shape)).astype(np.float32)
+            c = np.ones_like(d)
+            est = Disparity(d, d.copy(), c, c > 0, c, c > 0, DisparityRange(-16, 16), "test")
+            outs.append(f(StereoPair(seq.left[t], seq.right[t], index=t), est).left)
+        results[flow] = flicker(outs, static, pan)["flicker"]
+        err = np.mean(
+            [np.abs(o - g)[m].mean() for o, g, m in zip(outs[1:], seq.gt[1:], static[1:], strict=True)]
+        )
+        assert err < 0.3
+    raw = 0.3 * 2 / np.sqrt(np.pi)  # E|n_t - n_(t-1)| for independent N(0, 0.3) noise
+    assert results[True] < 0.6 * results[False] and results[True] < 0.5 * raw
