@@ -298,8 +298,8 @@ class TemporalConfig(_Checked):
         True,
         key="temporal_flow",
         name="flow",
-        help="motion-compensate the history with dense optical flow (camera pans and dollies; "
-        "--no-temporal-flow: off)",
+        help="motion-compensate the history with dense optical flow for camera pans and dollies (on; "
+        "--no-temporal-flow turns it off)",
     )
     flow_select: float = setting(
         1.5,

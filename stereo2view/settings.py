@@ -107,7 +107,9 @@ class Setting:
 
     def to_text(self, value: Any) -> str:
         """``value`` written as command-line arguments (``--range -8 24``, ``--swap-eyes``)."""
-        if self.kind == "bool":
+        if self.kind == "bool":  # a setting on by default is turned off with --no-<flag>
+            if self.default is True:
+                return "" if value else "--no-" + self.flag[2:]
             return self.flag if value else ""
         if self.kind == "options":
             return " ".join(f"{self.flag} {k}={v}" for k, v in value.items())
