@@ -7,7 +7,8 @@ an impossible request fails before the first frame), **sinks** (open one writer 
 :func:`stereo2view.sinks.open_sinks`) and **loop** (stream the source one
 :class:`~stereo2view.types.StereoPair` at a time, memory flat in the number of frames: disparity
 from the registered backend, the temporal filter, views at the configured positions, then every
-sink gets the frame). Progress is reported through an injected callback and a
+sink gets the frame; decoding runs ahead and views + sinks behind in their own threads,
+:mod:`stereo2view.stages`, so the stages overlap). Progress is reported through an injected callback and a
 ``threading.Event`` stops the run between frames (the CLI maps Ctrl-C onto it).
 
 Outputs and names: :mod:`stereo2view.outputs` and docs/usage.md. Video sources give videos
@@ -31,9 +32,10 @@ from .errors import Cancelled, InputError, S2VError
 from .io.source import SourceInfo, StereoSource
 from .outputs import Frame, OutputPlan, Sink, input_image_ext, output_stem, plan_outputs
 from .sinks import open_sinks, settings_hash
+from .stages import OrderedWorker, prefetch
 from .synthesis.views import synthesize_views
 from .temporal import TemporalFilter
-from .types import DisparityRange, StereoPair
+from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
 
@@ -177,7 +179,9 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
 
 
 class _Loop:
-    """The frame loop: disparity, temporal filter, views, then every sink; timings per stage."""
+    """The frame loop: disparity, temporal filter, views, then every sink; timings per stage
+    (each stage's own time, in its thread: the stages overlap, so they add up to more than the
+    wall time)."""
 
     def __init__(self, cfg, backend, drange, positions, tfilter, sinks: Sequence[Sink], seconds, render_size):
         self.cfg, self.backend, self.drange, self.positions = cfg, backend, drange, positions
@@ -192,44 +196,61 @@ class _Loop:
         progress: ProgressFn | None,
         stop: Event | None,
     ) -> int:
-        """Convert ``pairs`` (selection positions from ``done`` on); returns the frames done."""
+        """Convert ``pairs`` (selection positions from ``done`` on); returns the frames done.
+
+        Stages overlap (:mod:`stereo2view.stages`): decoding runs ahead in a thread, the views and
+        the sinks behind in another, disparity and the temporal filter (in frame order) here;
+        ``progress`` counts frames whose sinks are written."""
+        start = done
         if progress is not None:
             progress(done, total)
-        while True:
-            if stop is not None and stop.is_set():
-                raise Cancelled(
-                    f"interrupted after {done} frame(s); complete segments/frames kept "
-                    "(rerun with --resume to continue)"
-                )
-            t0 = time.perf_counter()
-            pair = next(pairs, None)
-            self.seconds["decode"] += time.perf_counter() - t0
-            if pair is None:
-                break
-            self.frame(done, pair)
-            done += 1
-            if progress is not None:
-                progress(done, total)
+        reported = done
+
+        def report(upto: int) -> None:
+            nonlocal reported
+            while progress is not None and reported < upto:
+                reported += 1
+                progress(reported, total)
+
+        def timed_decode(s: float) -> None:
+            self.seconds["decode"] += s
+
+        with prefetch(pairs, 2, timed_decode) as queued, OrderedWorker(2) as writer:
+            for pair in queued:
+                if stop is not None and stop.is_set():
+                    raise Cancelled(
+                        f"interrupted after {start + writer.completed} frame(s); complete "
+                        "segments/frames kept (rerun with --resume to continue)"
+                    )
+                disp = self.estimate(done, pair)
+                writer.submit(self.write, done, pair, disp)
+                done += 1
+                report(start + writer.completed)
+        report(done)
         if done == 0:
             raise S2VError("no frames decoded (check --start/--frames/--step against the input)")
         return done
 
-    def frame(self, p: int, pair: StereoPair) -> None:
-        """Selection position ``p``: skipped when every sink has it (but still estimated to warm
-        the temporal filter up)."""
+    def estimate(self, p: int, pair: StereoPair) -> Disparity | None:
+        """Disparity (temporally filtered) of selection position ``p``; ``None`` when every sink
+        has it (then it is still estimated when it warms the temporal filter up)."""
         t1 = time.perf_counter()
         if self.tfilter is not None and p % self.cfg.resume.segment_frames == 0:
             self.tfilter.reset()
         skip = bool(self.sinks) and all(s.done(p) for s in self.sinks)
         if skip and self.tfilter is None:
-            return
+            return None
         disp = self.backend.estimate(pair, self.drange)
         if self.tfilter is not None:
             disp = self.tfilter(pair, disp)
-        t2 = time.perf_counter()
-        self.seconds["disparity"] += t2 - t1
-        if skip:
+        self.seconds["disparity"] += time.perf_counter() - t1
+        return None if skip else disp
+
+    def write(self, p: int, pair: StereoPair, disp: Disparity | None) -> None:
+        """Views of frame ``p`` and every sink (writer thread); nothing for a skipped frame."""
+        if disp is None:
             return
+        t2 = time.perf_counter()
         vpair, vdisp = (
             (pair, disp) if self.render_size is None else resize_for_views(pair, disp, self.render_size)
         )

@@ -236,7 +236,7 @@ def _blend_fill_row(left, right, y, p, bl, br, agree_tol, trim, edge_tol, out, h
                 out[j, c] = 0.0
 
 
-@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy", fastmath=True)
 def render_views_kernel(
     left, dl, wl, right, dr, wr, positions, trims, edge_tol, z_tol, agree_tol, blend_px, out, holes, depth
 ):
@@ -276,7 +276,7 @@ def render_views_kernel(
         _blend_holes_vertically(out, holes, blend_px)
 
 
-@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy", fastmath=True)
 def _blend_holes_vertically(out, holes, blend_px):
     """Replace each filled pixel of ``out`` ``(V, H, W, 3)`` by the mean of the filled pixels
     (``holes != 0``) within ``blend_px`` rows of the same column, from the values before this pass.

@@ -1,0 +1,72 @@
+"""Stage overlap helpers: order, back-pressure, errors raised in the caller, early exit."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from stereo2view.stages import OrderedWorker, prefetch
+
+
+def test_prefetch_keeps_order_and_times_each_item():
+    times = []
+    with prefetch(iter(range(20)), 2, times.append) as items:
+        assert list(items) == list(range(20))
+    assert len(times) == 21  # 20 items and the end
+
+
+def test_prefetch_reads_ahead_at_most_depth_items():
+    taken = []
+
+    def gen():
+        for i in range(100):
+            taken.append(i)
+            yield i
+
+    with prefetch(gen(), 2) as items:
+        assert next(items) == 0
+        time.sleep(0.3)
+        assert len(taken) <= 4  # one consumed, two queued, one waiting to be queued
+    assert len(taken) <= 5  # leaving early stopped the thread
+
+
+def test_prefetch_raises_the_producers_error_in_the_consumer():
+    def gen():
+        yield 1
+        raise OSError("bad packet")
+
+    with pytest.raises(OSError, match="bad packet"), prefetch(gen(), 2) as items:
+        assert next(items) == 1
+        next(items)
+
+
+def test_worker_runs_calls_in_order_in_one_other_thread():
+    seen, threads = [], set()
+    with OrderedWorker(2) as w:
+        for i in range(50):
+            w.submit(lambda i=i: (seen.append(i), threads.add(threading.get_ident())))
+    assert seen == list(range(50)) and w.completed == 50
+    assert threads and threading.get_ident() not in threads
+
+
+def test_worker_error_reaches_the_submitter():
+    def boom():
+        raise ValueError("disk full")
+
+    with pytest.raises(ValueError, match="disk full"), OrderedWorker(1) as w:
+        w.submit(boom)
+        for _ in range(100):
+            w.submit(time.sleep, 0.001)
+
+
+def test_worker_exit_by_an_exception_drops_queued_calls():
+    gate, seen = threading.Event(), []
+    with pytest.raises(KeyError), OrderedWorker(3) as w:
+        w.submit(gate.wait, 5)
+        for i in range(3):
+            w.submit(seen.append, i)
+        threading.Timer(0.2, gate.set).start()  # the running call ends after the exit began
+        raise KeyError("stop")
+    assert seen == []
