@@ -7,7 +7,9 @@ settings: sgbm over ``--range``, 48 views, the preset's quilt). The clip is the 
 H.264 clip of ``speed_pipeline.py`` (cached in ``--work``). Reported per revision: frames/s (wall
 of ``run``), seconds per frame by stage, CPU seconds (user + system, all threads of the process)
 and CPU utilisation = CPU / wall (cores busy on average; this machine has ``os.cpu_count()``),
-the output size and codec. Prints one JSON object.
+the output size and codec. A one-frame run first warms each revision up (numba compilation in
+the fresh extract, codec start) and is not counted. Stage seconds are each stage's own time; with
+overlapping stages (``new``) they add up to more than the wall time. Prints one JSON object.
 
     python benchmarks/speed_pipeline_lookingglass.py [--frames 6] [--old-rev cb486cc] [--new-rev HEAD]
 """
@@ -37,6 +39,8 @@ from stereo2view.io.video import VideoReader
 from stereo2view.pipeline import run
 clip, out, n = Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4])
 settings = {"range": (float(sys.argv[5]), float(sys.argv[6])), "model": "sgbm", "frames": n}
+warm = build_config([clip], {**settings, "frames": 1}, preset="lookingglass", output=out / "warm")
+run(warm)  # compiles the numba kernels (a fresh extract has no cache), opens the codecs
 cfg = build_config([clip], settings, preset="lookingglass", output=out)
 r0 = resource.getrusage(resource.RUSAGE_SELF)
 t0 = time.perf_counter()
