@@ -193,6 +193,53 @@ def analyze_picture(g: Gallery, video: Path, tmp: Path) -> None:
     g.save("sample_analyze", P.to_rgb8(img), f"`stereo2view analyze {video.name}`: {pngs[0].name}")
 
 
+# benchmarks/synthesis_quality.py --targets view0 view6 [--set extrap_trim=0 hole_blend=2]
+# -> docs/results/extrapolation_quality.json
+EXTRAP_TABLE = """| view0 (-0.25) / view6 (1.25) PSNR, dB, mean of 7 scenes | GT disparity | sgbm |
+|---|---|---|
+| before: the background pixel beside the hole copied (trim 0, blend 2) | 34.03 / 34.43 | 34.08 / 35.04 |
+| after: 1 px of mixed colour dropped first (trim 1, vertical blend 4) | 34.22 / 34.72 | 34.12 / 35.00 |
+| 2 px dropped (trim 2, blend 2) | 33.82 / 34.40 | 34.05 / 34.90 |
+| colour from 2 px deeper into the background instead of dropping | 33.63 / 34.15 | 33.79 / 34.56 |
+| foreground-side edge pixel dropped instead | 32.74 / 33.93 | 33.79 / 35.00 |
+"""
+
+
+def extrapolation_section(g: Gallery, scene: Path, view: int = 0, crop=(200, 0, 110, 150)) -> None:
+    """Before/after crops (``crop`` = y, x, h, w) of the extrapolated ``view`` (0: position
+    -0.25, 6: 1.25) with GT disparities, without and with the 1 px trim of the mixed edge colour."""
+    from stereo2view.disparity.postprocess import fill_from_background
+    from stereo2view.synthesis.views import SynthesisConfig, synthesize_view
+    from stereo2view.types import Disparity
+
+    pair = load_pair(scene / "view1.png", scene / "view5.png")
+    maps = []
+    for name in ("disp1.png", "disp5.png"):
+        raw = cv2.imread(str(scene / name), cv2.IMREAD_GRAYSCALE).astype(np.float32) / 3.0
+        maps.append(fill_from_background(raw, raw > 0))
+    one = np.ones(maps[0].shape, np.float32)
+    disp = Disparity(maps[0], maps[1], one, one > 0, one, one > 0, DisparityRange(0, 96), "gt")
+    pos = (view - 1) / 4
+    real = read_image(scene / f"view{view}.png")[0]
+    before = synthesize_view(pair, disp, pos, SynthesisConfig(extrap_trim=0, hole_blend=2)).image
+    after = synthesize_view(pair, disp, pos).image
+    y0, x0, h, w = crop
+    tiles = [np.clip(a[y0 : y0 + h, x0 : x0 + w], 0, 1) for a in (real, before, after)]
+    row = np.concatenate([np.pad(t, ((0, 0), (0, 4), (0, 0)), constant_values=1.0) for t in tiles], 1)
+    big = cv2.resize((row * 255).astype(np.uint8), None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+    g.text("## Extrapolated views: the fill beside a disocclusion\n")
+    g.text(
+        "Views outside [0, 1] open holes no camera saw; they are filled from the background side. "
+        "The background pixel right beside the hole often carries some foreground colour (a mixed "
+        "edge pixel), and copying it across the hole draws a light outline; the synthesizer drops "
+        "that 1 px before filling (`SynthesisConfig.extrap_trim = 1`, vertical blend 4). Middlebury "
+        f"{scene.name}, view{view} (position {pos:g}) from view1 + view5 with ground-truth "
+        "disparities, a crop at 2x:\n"
+    )
+    g.save("extrapolation_before_after", big, f"real view{view} | before (trim 0) | after (trim 1)")
+    g.text(EXTRAP_TABLE)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "images")
@@ -244,6 +291,9 @@ def main(argv=None) -> int:
                 real = {p: read_image(aloe / f"view{k}.png")[0] for p, k in ((0.5, 3), (1.25, 6))}
                 scene_pictures(g, "aloe", pair, DisparityRange(0, 80), models, [-0.25, 0.5, 1.25],
                                gt=gt, real_views=real, view_model=view_model)  # fmt: skip
+                midd = dev / "middlebury2006_third" / "Midd1"
+                if (midd / "view0.png").is_file():
+                    extrapolation_section(g, midd)
             jps = dev / "sbs3d" / "demo_robot.jps"
             if jps.is_file():
                 g.text(

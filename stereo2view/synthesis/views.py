@@ -51,14 +51,17 @@ class SynthesisConfig:
     * ``z_tol``: soft z-buffer tolerance, px of disparity.
     * ``agree_tol``: warped disparities of the two views within this are mixed, else nearer wins.
     * ``hole_fill``: ``"background"`` or ``"inpaint"`` (see :func:`.holes.fill_holes`).
-    * ``hole_blend``: vertical smoothing half-size of background-filled holes.
+    * ``hole_blend``: vertical smoothing half-size of background-filled holes (4: on the dev
+      scenes +0.03 dB at -0.25 / 1.25 against 2, the middle view unchanged to 0.001 dB).
     * ``confidence_floor``: the disparity confidence scales the source weight, floored at this
       value (1 = ignore the confidence), so where both views see a surface the better-estimated
       one dominates. Off by default: neutral on the dev set (GT and sgbm disparities).
     * ``extrap_trim``: for views outside ``[0, 1]``, this many px of background beside each
-      disocclusion (mixed foreground/background colour at the depth edge) are dropped before the
-      hole is filled, so the fill does not copy the mixed colour (0 = off: on the dev scenes 2 px
-      cost 0.12 dB (GT) and 0.08 dB (sgbm) at -0.25 / 1.25, see docs/gallery.md).
+      disocclusion (mixed foreground/background colour at the depth edge: the light outline) are
+      dropped before the hole is filled, so the fill does not copy the mixed colour across the
+      hole. 1 px with ``hole_blend`` 4, on the dev scenes at -0.25 / 1.25: +0.19 / +0.29 dB with
+      GT disparities, +0.04 / -0.05 dB with sgbm; 2 px loses (docs/gallery.md). The numpy
+      reference engine does not trim.
     * ``engine``: ``"compiled"`` (numba scanline kernels, :mod:`.kernels`) or ``"numpy"`` (the
       reference implementation in :mod:`.warp`, :mod:`.blend`, :mod:`.holes`).
     """
@@ -69,9 +72,9 @@ class SynthesisConfig:
     z_tol: float = 0.5
     agree_tol: float = 1.0
     hole_fill: str = "background"
-    hole_blend: int = 2
+    hole_blend: int = 4
     confidence_floor: float = 1.0
-    extrap_trim: int = 0
+    extrap_trim: int = 1
     engine: str = "compiled"
 
     def __post_init__(self) -> None:

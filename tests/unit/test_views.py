@@ -1,5 +1,7 @@
 """View synthesis: positions, exact shifts, background-side filling, Middlebury PSNR (skips if absent)."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -122,8 +124,9 @@ def layered_scene(h=40, w=96, seed=5):
 def test_compiled_engine_matches_numpy_reference(hole_blend):
     pair, disp = layered_scene()
     positions = [0.3, -0.25, 0.5, 1.25, 0.8]
-    fast = synthesize_views(pair, disp, positions, SynthesisConfig(hole_blend=hole_blend))
-    ref = synthesize_views(pair, disp, positions, SynthesisConfig(hole_blend=hole_blend, engine="numpy"))
+    cfg = SynthesisConfig(hole_blend=hole_blend, extrap_trim=0)  # the numpy reference does not trim
+    fast = synthesize_views(pair, disp, positions, cfg)
+    ref = synthesize_views(pair, disp, positions, replace(cfg, engine="numpy"))
     for f, r in zip(fast, ref, strict=True):
         assert f.position == r.position
         assert np.array_equal(f.holes, r.holes)
@@ -141,3 +144,23 @@ def test_views_of_one_call_equal_views_rendered_alone():
         assert v.position == p
         assert np.array_equal(v.image, alone.image) and np.array_equal(v.holes, alone.holes)
     assert together[0].image is not together[2].image  # a repeated position is its own array
+
+
+def test_extrapolation_trims_the_mixed_background_pixel_beside_a_disocclusion():
+    """A light 1-px seam (mixed colour) on the background beside a near box: extrapolated, the
+    default fill does not smear it across the disocclusion; without the trim it does."""
+    h, w = 12, 64
+    left = np.full((h, w, 3), 0.2, np.float32)
+    left[:, 20:30] = 0.9  # near box, d = 8
+    left[:, 19] = 0.6  # mixed edge pixel, on the background (d = 0), left of the box
+    dl = np.zeros((h, w), np.float32)
+    dl[:, 20:30] = 8.0
+    pair = StereoPair(left, left.copy())
+    disp = make_disp(dl, dl.copy())  # both sources alike: the test is about the fill
+    holes_fill = {}
+    for trim in (0, 1):
+        v = synthesize_view(pair, disp, -0.5, SynthesisConfig(extrap_trim=trim, hole_blend=0))
+        holes_fill[trim] = v.image[:, v.holes[0]] if v.holes.any() else None
+        assert v.holes.any()
+    assert np.allclose(holes_fill[0], 0.6)  # the seam copied across the hole
+    assert np.allclose(holes_fill[1], 0.2)  # the background behind it
