@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -105,6 +106,7 @@ class _Side:
             self.grey, self.d, self.w = grey, d.copy(), np.minimum(c, cfg.memory)
             return d
         g_prev, d_prev, w_prev = self.grey, self.d, self.w
+        assert d_prev is not None and w_prev is not None  # set together with self.grey
         if flow is not None:  # history warped onto the new frame's pixels
             g_f = cv2.remap(g_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             d_f = cv2.remap(d_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -146,7 +148,7 @@ class TemporalFilter:
         self.cfg = cfg or TemporalConfig(mode="on")
         self._left, self._right = _Side(), _Side()
         self._prev_left: np.ndarray | None = None
-        self._dis = None
+        self._dis: Any = None  # cv2 DIS optical flow, created on first use
         self.cuts = 0
 
     def reset(self) -> None:
@@ -159,7 +161,7 @@ class TemporalFilter:
         if not self.cfg.flow or self._prev_left is None or self._prev_left.shape != cur.shape:
             return None
         if self._dis is None:
-            self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+            self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)  # type: ignore[attr-defined]
         h, w = cur.shape
         k = max(1, int(np.ceil(w / _FLOW_MAX_WIDTH)))  # flow on a k-times smaller copy (cost)
         small = (w // k, h // k)

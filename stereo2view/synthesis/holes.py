@@ -109,6 +109,7 @@ def fill_holes(
         ).astype(np.float32) * (hi / 65535.0)
         out[holes] = filled[holes]
         return out
+    raise AssertionError(method)  # unreachable: checked above
 
 
 def _fill_background(image: np.ndarray, holes: np.ndarray, depth: np.ndarray, blend_px: int) -> np.ndarray:

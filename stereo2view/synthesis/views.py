@@ -189,7 +189,7 @@ def _render_compiled(
     inpaint = cfg.hole_fill == "inpaint"
     depth = np.empty((nv, h, w) if inpaint else (0, 0, 0), np.float32)
     trims = np.array([cfg.extrap_trim if not 0.0 <= p <= 1.0 else 0 for p in positions], np.int32)
-    render_views_kernel(
+    render_views_kernel(  # type: ignore[call-arg]
         *src.arrays,
         np.asarray(positions, np.float32),
         trims,
@@ -226,6 +226,7 @@ def _copy_view(pair: StereoPair, position: float) -> View:
 
 
 def _render_numpy(src: _FrameSources, position: float, cfg: SynthesisConfig) -> View:
+    assert src.left is not None and src.right is not None
     wl = warp_prepared(src.left, position, cfg.z_tol)
     wr = warp_prepared(src.right, position - 1.0, cfg.z_tol)
     image, holes, depth = blend_warps(wl, wr, position, cfg.agree_tol)
