@@ -27,6 +27,7 @@ def main() -> None:
     ap.add_argument("--sgbm", action="store_true", help="score sgbm in the same run")
     ap.add_argument("--protocols", nargs="+", default=["plain"])
     ap.add_argument("--upsampling", choices=("convex", "bilinear", "fill"), default="convex")
+    ap.add_argument("--keep-semidense", action="store_true", help="stage 2 only fills the holes")
     args = ap.parse_args()
     import torch
 
@@ -38,7 +39,12 @@ def main() -> None:
         names,
         args.protocols,
         backend_kwargs={
-            "learned": {"weights": str(args.checkpoint), "device": "cpu", "upsampling": args.upsampling}
+            "learned": {
+                "weights": str(args.checkpoint),
+                "device": "cpu",
+                "upsampling": args.upsampling,
+                "keep_semidense": args.keep_semidense,
+            }
         },
     )
     rows = {}
@@ -50,7 +56,7 @@ def main() -> None:
                 print(f"{dname:18s} {b:8s} {proto:6s} bad2 {m['bad2']:6.2f}  epe {m['epe']:6.3f}")
     line = {
         "step": step,
-        "upsampling": args.upsampling,
+        "upsampling": args.upsampling + ("+keep" if args.keep_semidense else ""),
         "seconds": round(time.time() - t, 1),
         "results": rows,
     }

@@ -129,7 +129,9 @@ class LearnedBackend:
 
     ``device``: ``cpu``, ``cuda`` or ``auto``. ``upsampling``: ``convex`` (learned, the default),
     ``bilinear`` (to measure what the learned refinement is worth) or ``fill`` (no completion: the
-    background-filled stage-1 map, to measure what stage 2 is worth). Frames above ``max_pixels``
+    background-filled stage-1 map, to measure what stage 2 is worth). ``keep_semidense``: the
+    pixels of the semi-dense map keep their stage-1 value and stage 2 only fills the holes
+    (the paper lets it overrule them). Frames above ``max_pixels``
     run in full-width row strips with ``overlap`` shared rows (linear blend), so memory stays
     bounded at 4K.
     """
@@ -144,6 +146,7 @@ class LearnedBackend:
         overlap: int = 96,
         bf16: bool = True,
         upsampling: str = "convex",
+        keep_semidense: bool = False,
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
@@ -169,6 +172,7 @@ class LearnedBackend:
         if upsampling not in ("convex", "bilinear", "fill"):
             raise ValueError(f"upsampling must be 'convex', 'bilinear' or 'fill', got {upsampling!r}")
         self.net.completion.upsampling = upsampling
+        self.net.completion.keep_semidense = keep_semidense
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
     @torch.inference_mode()

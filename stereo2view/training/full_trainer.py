@@ -117,7 +117,7 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
     from ..disparity.model.completion import fill_background_torch
 
     net.eval()
-    acc = {"bad2": 0.0, "epe": 0.0, "bad2_fill": 0.0, "epe_fill": 0.0, "density": 0.0}
+    acc = {"bad2": 0.0, "epe": 0.0, "bad2_fill": 0.0, "epe_fill": 0.0, "bad2_keep": 0.0, "density": 0.0}
     n = 0
     for b in batches:
         kmin, kmax = candidate_range(*b.drange)
@@ -131,6 +131,8 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
         acc["epe"] += float((d - gt).abs().mean())
         acc["bad2_fill"] += float(((fill - gt).abs() > 2).float().mean())
         acc["epe_fill"] += float((fill - gt).abs().mean())
+        keep = F.interpolate(out.mask_left[:, None].float(), scale_factor=4, mode="nearest")[:, 0] > 0.5
+        acc["bad2_keep"] += float(((torch.where(keep, fill, d) - gt).abs() > 2).float().mean())
         acc["density"] += float(out.mask_left.float().mean())
         n += 1
     net.train()

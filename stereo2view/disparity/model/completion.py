@@ -130,6 +130,7 @@ class CompletionNet(nn.Module):
     ) -> None:
         super().__init__()
         self.upsampling = "convex"  # or "bilinear" / "fill" (evaluation only)
+        self.keep_semidense = False  # True: semi-dense pixels keep their stage-1 value
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
         self.enc8 = nn.Sequential(conv_bn(c4, c8, stride=2), ResBlock(c8))
@@ -216,6 +217,9 @@ class CompletionNet(nn.Module):
             full = _up2(out2)
         else:  # "fill": no learned residual at all, the filled stage-1 map (what stage 2 is worth)
             full = _up2(base2)
+        if self.keep_semidense:  # stage 2 only fills the holes of the semi-dense map
+            keep = F.interpolate(mask[:, None].float(), scale_factor=SCALE, mode="nearest") > 0.5
+            full = torch.where(keep, _up2(base2), full)
 
         def to_px(xn: torch.Tensor) -> torch.Tensor:  # (B, 1, h_s, w_s) normalised -> (B, h_s, w_s) px
             return (xn[:, 0] * s + c) * SCALE
