@@ -115,15 +115,16 @@ def join_segments(
                 for pkt in c.demux(ist):
                     if pkt.size == 0:
                         continue  # the demuxer's flush packet
+                    dts = None if pkt.dts is None else round(pkt.dts * tb / frame_tb) + offset
                     pkt.pts = None if pkt.pts is None else round(pkt.pts * tb / frame_tb) + offset
-                    pkt.dts = None if pkt.dts is None else round(pkt.dts * tb / frame_tb) + offset
+                    pkt.dts = dts
                     pkt.duration = 1
                     pkt.time_base = frame_tb
                     pkt.stream = ost
-                    out.mux(pkt)
+                    out.mux(pkt)  # rescales pkt's timestamps to the stream's time base
                     count += 1
-                    if audio is not None and pkt.dts is not None:
-                        audio.mux_until(float((pkt.dts + 1) * frame_tb))
+                    if audio is not None and dts is not None:  # in frames (pkt.dts is rescaled now)
+                        audio.mux_until(float((dts + 1) * frame_tb))
             offset += count
         if audio is not None:
             audio.finish(float(offset * frame_tb))
@@ -150,8 +151,9 @@ def _drop(out, audio, tmp: Path) -> None:
 class AudioCopier:
     """Copy (or re-encode to AAC) the first audio stream of ``source`` into ``out``, in step with the video.
 
-    Audio times are shifted by ``-start`` s; packets/frames ending before ``start`` are skipped and
-    those starting at or after the video's end are dropped.
+    Audio times are shifted by ``-start`` s; a packet is kept when most of it lies inside the
+    span ``[start, start + video duration)``, so the audio starts and ends within half a packet
+    of the video (10.7 ms for AAC at 48 kHz).
     """
 
     def __init__(self, source: Path, out: av.container.OutputContainer, fmt: str, start: float) -> None:
@@ -206,9 +208,11 @@ class AudioCopier:
             ts = p.pts if p.pts is not None else p.dts
             rel = ts - self._offset  # type: ignore[operator]  # output time, source time_base units
             dur = p.duration or 0
-            if rel + dur <= 0 and rel < 0:
-                continue  # ends before the span starts
-            if float(rel * self._tb) >= t_end:
+            # A packet belongs to the span if most of it does: the copied audio then starts and
+            # ends within half a packet of the video (AAC: 1024 samples, 10.7 ms at 48 kHz).
+            if rel < 0 and rel + dur / 2 <= 0:
+                continue  # mostly before the span starts
+            if float((rel + dur / 2) * self._tb) >= t_end:
                 if not final:
                     self._pending = p
                 break
