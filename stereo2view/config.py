@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -434,10 +435,33 @@ class OutputConfig(_Checked):
         default_text="about 5 previews per run, each frame of a run of up to 5 frames",
     )
 
+    name: str | None = setting(
+        None,
+        kind="str",
+        metavar="PATTERN",
+        help="name of per-frame files (EXRs, view sequences, previews) with one frame-number "
+        "placeholder, %%04d or ####, e.g. sh010_disparity.%%04d; the number is the plate's (frame "
+        "folders) or the source frame number plus --frame-offset",
+        default_text="frame folders: the plates' names, sh010.1001 -> sh010_disparity.1001.exr; "
+        "other inputs: <stem>.<frame:06d>",
+    )
+    frame_offset: int = setting(
+        0,
+        minimum=0,
+        metavar="N",
+        help="number of the first source frame in per-frame file names of videos and images "
+        "(e.g. 1001); frame folders keep their plates' numbers",
+    )
+    path_is_folder: bool = False  # -o given with a trailing slash: a folder, whatever its name
+
     def __post_init__(self) -> None:
         if self.path is not None:
             object.__setattr__(self, "path", Path(self.path))
         super().__post_init__()
+        if self.name is not None:
+            from .outputs import name_pattern
+
+            object.__setattr__(self, "name", name_pattern(self.name))
 
 
 @dataclass(frozen=True)
@@ -757,6 +781,7 @@ def config_from_settings(
             OutputConfig,
             s,
             path=Path(output) if output else None,
+            path_is_folder=bool(output) and str(output).endswith(("/", os.sep)),
             pack=pack,
             preview=bool(s.get("preview", False)) or "preview_every" in s,
         ),

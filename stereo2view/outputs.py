@@ -11,6 +11,8 @@ sequences, EXRs and previews, :func:`~stereo2view.io.layouts.quilt_suffix` for q
 
 from __future__ import annotations
 
+import os
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -23,7 +25,7 @@ import numpy as np
 
 from .config import STEREO_PACKS, PipelineConfig
 from .displays import QuiltSpec, compose_quilt, quilt_codec, quilt_spec
-from .errors import S2VError
+from .errors import OutputError, S2VError
 from .io.frames import find_frames, image_extensions, strip_eye_tag
 from .io.layouts import Layout, anaglyph, default_quilt_grid, pack_pair, quilt, quilt_suffix
 from .io.source import SourceInfo
@@ -36,6 +38,9 @@ __all__ = [
     "plan_outputs",
     "output_stem",
     "frame_name",
+    "FrameNames",
+    "name_pattern",
+    "check_writable",
     "input_image_ext",
     "Frame",
     "Sink",
@@ -50,6 +55,90 @@ Compose = Callable[[Sequence[View]], np.ndarray]
 def frame_name(name: str, frame: int) -> str:
     """Name of one frame's file without extension: ``<name>.<frame:06d>`` (source frame number)."""
     return f"{name}.{frame:06d}"
+
+
+#: A frame name that ends in a frame number: ``sh010.1001`` -> ("sh010", ".", "1001").
+_NUMBERED = re.compile(r"^(?P<prefix>.*?)(?P<sep>[._-]?)(?P<digits>\d+)$")
+_HASHES = re.compile(r"#+")
+_PRINTF = re.compile(r"%0?(\d*)d")
+
+
+def name_pattern(text: str) -> str:
+    """``--name PATTERN`` as a printf pattern with exactly one frame number: ``shot.####`` ->
+    ``shot.%04d``; ``shot.%04d`` stays. ``S2VError`` for none or several placeholders."""
+    pattern = _HASHES.sub(lambda m: f"%0{len(m.group())}d", text.replace("%%", "\0"))
+    if len(_PRINTF.findall(pattern)) != 1 or pattern.count("%") != 1 or "/" in pattern:
+        raise S2VError(
+            f"--name {text!r}: give one frame-number placeholder such as %04d or #### "
+            "(and no folder), e.g. --name sh010_disparity.%04d"
+        )
+    return pattern.replace("\0", "%%")
+
+
+@dataclass(frozen=True)
+class FrameNames:
+    """How the per-frame files of a run are named (views as image sequences, EXRs, previews).
+
+    The rule: a frame-folder input keeps its plates' names and frame numbers (``sh010.1001.png``
+    gives views ``sh010.1001.png`` and EXRs ``sh010_disparity.1001.exr``); any other input
+    numbers frames by their 0-based source frame number plus ``offset`` (``--frame-offset``),
+    ``<stem>.<number:06d>``. ``pattern`` (``--name``, printf form) replaces the name, its
+    placeholder getting the frame's number (the plate's, else the offset source number).
+    Selection position ``p``: the ``p``-th converted frame.
+    """
+
+    stem: str
+    start: int = 0
+    step: int = 1
+    offset: int = 0
+    plates: tuple[str, ...] | None = None  # frame-folder inputs: the input frame names
+    pattern: str | None = None
+    exr_tag: str = "_disparity"
+
+    def _plate(self, p: int) -> re.Match[str] | None:
+        return _NUMBERED.match(self.plates[p]) if self.plates is not None else None
+
+    def number(self, p: int) -> int:
+        """The frame number of position ``p``: the plate's, else ``offset + source frame``."""
+        m = self._plate(p)
+        return int(m["digits"]) if m else self.offset + self.start + p * self.step
+
+    def _name(self, p: int, tag: str) -> str:
+        if self.pattern is not None:
+            return self.pattern % self.number(p)
+        if self.plates is not None:
+            m = self._plate(p)
+            return f"{m['prefix']}{tag}{m['sep']}{m['digits']}" if m else f"{self.plates[p]}{tag}"
+        return frame_name(self.stem, self.number(p))
+
+    def view(self, p: int) -> str:
+        """A view frame's name (inside its own sequence folder): the plate's own name."""
+        return self._name(p, "")
+
+    def exr(self, p: int) -> str:
+        """An EXR's name: ``<plate prefix>_disparity<sep><number>`` for plates."""
+        return self._name(p, self.exr_tag)
+
+    def preview(self, p: int) -> str:
+        """A preview's name (``.<kind>.png`` follows): the view frame's name."""
+        return self._name(p, "")
+
+    def example(self, tag: str = "") -> str:
+        """The first name, for logs."""
+        return self._name(0, tag)
+
+
+def check_writable(path: Path) -> None:
+    """``OutputError`` in plain words unless ``path`` (a folder to write into, existing or to
+    be created) can be written: the nearest existing folder above it must be a writable folder."""
+    path = Path(path).absolute()
+    anc = path
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise OutputError(f"cannot write into {path}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write into {path}: {anc} is read-only")
 
 
 def output_stem(info: SourceInfo) -> str:
@@ -89,6 +178,7 @@ class OutputPlan:
     image_ext: str
     image_dtype: np.dtype
     frame_names: tuple[str, ...] | None = None  # names of image-sequence frames (frame inputs)
+    names: FrameNames | None = None  # per-frame file names (views, EXRs, previews)
     preview_dir: Path | None = None  # --preview PNGs
     render_size: tuple[int, int] | None = None  # (w, h) views are synthesized at (display quilts)
 
@@ -110,8 +200,11 @@ def _resolve_pack(pack: str, n_views: int, info: SourceInfo) -> str:
     return "separate" if n_views == 1 else "quilt"
 
 
-def _is_file_name(path: Path) -> bool:
-    """``-o`` names a file (known media extension, not an existing folder), else a folder."""
+def _is_file_name(path: Path, folder: bool = False) -> bool:
+    """``-o`` names a file (known media extension, not an existing folder, no trailing slash:
+    ``folder``), else a folder."""
+    if folder:
+        return False
     return not path.is_dir() and path.suffix.lower() in VIDEO_EXTENSIONS | image_extensions()
 
 
@@ -213,9 +306,14 @@ def _stream_specs(cfg: PipelineConfig, info: SourceInfo, pack: str) -> list[tupl
         def view(k: int) -> Compose:
             return lambda vs: show(vs[k].image)
 
-        return [
-            (f"_view{i:0{digits}d}", view(i), f"view {i} (position {p:g})") for i, p in enumerate(positions)
-        ]
+        def suffix(i: int, p: float) -> str:
+            # Separate left/right inputs give views named like their eyes: L and R for the
+            # positions 0 and 1, the position for the others (a packed input: view numbers).
+            if info.layout is not None:
+                return f"_view{i:0{digits}d}"
+            return {0.0: "_L", 1.0: "_R"}.get(p, f"_p{p:g}")
+
+        return [(suffix(i, p), view(i), f"view {i} (position {p:g})") for i, p in enumerate(positions)]
     return []
 
 
@@ -234,7 +332,7 @@ def _file_kind(cfg: PipelineConfig, info: SourceInfo, pack: str, image_ext: str)
 
 def _wrong_file_name(out: Path, n_specs: int, kind: str) -> S2VError:
     if n_specs > 1:
-        what = f"{n_specs} outputs"
+        what = f"{n_specs} files"
     elif n_specs == 0:
         what = "EXRs only"
     elif kind == "sequence":
@@ -242,7 +340,7 @@ def _wrong_file_name(out: Path, n_specs: int, kind: str) -> S2VError:
     else:
         what = "a video" if kind == "video" else "an image"
     wanted = "a folder" if n_specs != 1 or kind == "sequence" else "a matching file name"
-    return S2VError(f"-o {out}: this run writes {what}; give {wanted}")
+    return OutputError(f"-o {out}: this run writes {what}: give {wanted}")
 
 
 def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png") -> OutputPlan:
@@ -262,7 +360,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
     exports = cfg.output.export
     out = cfg.output.path
     beside_input = Path(cfg.input.paths[0]).absolute().parent
-    if out is not None and _is_file_name(out):
+    if out is not None and _is_file_name(out, cfg.output.path_is_folder):
         wanted = VIDEO_EXTENSIONS if kind == "video" else image_extensions()
         if len(specs) != 1 or kind == "sequence" or out.suffix.lower() not in wanted:
             raise _wrong_file_name(out, len(specs), kind)
@@ -290,9 +388,25 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         preview_dir = (
             folder / f"{base}_preview" if out is None and folder == beside_input else folder / "preview"
         )
+    for folder_to_write in {
+        *(s.path if s.kind == "sequence" else s.path.parent for s in streams),
+        *([folder] if exports else []),
+        *([preview_dir] if cfg.output.preview else []),
+    }:
+        check_writable(folder_to_write)
+    names = FrameNames(
+        exr_name,
+        info.start,
+        info.step,
+        cfg.output.frame_offset,
+        tuple(info.frame_names) if info.kind == "frames" and info.frame_names else None,
+        cfg.output.name,
+        "_disparity" if not exports or "disparity" in exports else f"_{exports[0]}",
+    )
     return OutputPlan(
         pack=pack,
         streams=tuple(streams),
+        names=names,
         exr_dir=folder if exports else None,
         exr_name=exr_name,
         image_ext=ext,

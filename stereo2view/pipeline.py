@@ -18,6 +18,7 @@ Outputs and names: :mod:`stereo2view.outputs` and docs/usage.md. Video sources g
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -108,10 +109,11 @@ def _log_plan(
     log.info("temporal filter %s", "on" if tfilter is not None else "off")
     for s in plan.streams:
         log.info("output %s -> %s", s.label, s.path)
+    assert plan.names is not None
     if plan.exr_dir is not None:
-        log.info("EXR (%s) -> %s", ",".join(cfg.output.export), plan.exr_dir / f"{plan.exr_name}.NNNNNN.exr")
+        log.info("EXR (%s) -> %s", ",".join(cfg.output.export), plan.exr_dir / f"{plan.names.exr(0)}.exr")
     if plan.preview_dir is not None:
-        log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.exr_name}.NNNNNN.<kind>.png")
+        log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.names.preview(0)}.<kind>.png")
 
 
 def _first_missing(sinks: Sequence[Sink], total: int | None) -> int:
@@ -151,15 +153,16 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
     with cfg.input.open() as source, contextlib.ExitStack() as stack:
         # plan
         info = source.info
-        drange = search_range(cfg, info)
+        # Every output is decided (and checked writable) before any frame is read for the range.
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
+        drange = search_range(cfg, info)
         positions = cfg.views.positions if plan.streams else ()
         tfilter = TemporalFilter(cfg.temporal) if cfg.temporal.active_for(info.kind) else None
         _log_plan(cfg, info, plan, drange, tfilter)
-        # sinks
-        sinks = open_sinks(
-            stack, plan, cfg, info, settings_hash(cfg, info, extra=str(drange)), len(positions)
-        )
+        # sinks: the resume guard hashes the resolved settings, so "--range auto" and the range
+        # it chose given explicitly are the same run
+        resolved = dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=drange))
+        sinks = open_sinks(stack, plan, cfg, info, settings_hash(resolved, info), len(positions))
         total, seg = info.frame_count, cfg.resume.segment_frames
         kept = _first_missing(sinks, total) if cfg.resume.resume else 0
         # Work restarts at a segment boundary, where the temporal filter restarts anyway, so

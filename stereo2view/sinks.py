@@ -26,7 +26,7 @@ from .io.exr import depth_from_disparity, write_disparity_exr
 from .io.frames import write_image
 from .io.segments import FrameFolderState, SegmentedVideo
 from .io.source import SourceInfo
-from .outputs import Frame, OutputPlan, Sink, Stream, frame_name
+from .outputs import Frame, OutputPlan, Sink, Stream
 from .preview import frame_previews
 
 __all__ = ["settings_hash", "open_sinks", "VideoSink", "ImageSink", "ExrSink", "PreviewSink"]
@@ -35,9 +35,12 @@ __all__ = ["settings_hash", "open_sinks", "VideoSink", "ImageSink", "ExrSink", "
 def settings_hash(cfg: PipelineConfig, info: SourceInfo, extra: str = "") -> str:
     """sha256 (16 hex) of everything that shapes the output frames: the whole config but the
     ``resume`` flag, the input files' sizes, the source description, the package version and
-    ``extra`` (the searched range, which ``--range auto`` chooses at run time)."""
+    ``extra``. Give ``cfg`` with its resolved range (the one ``--range auto`` chose): the
+    settings are compared, not the flags that led to them."""
     d = dataclasses.asdict(cfg)
     d["resume"].pop("resume", None)
+    rng = cfg.disparity.range
+    d["disparity"]["range"] = None if rng is None else [float(rng.dmin), float(rng.dmax)]
     for k in ("preview", "preview_every"):  # previews do not change the outputs
         d["output"].pop(k, None)
     sizes = [p.stat().st_size if p.is_file() else None for p in map(Path, cfg.input.paths)]
@@ -125,9 +128,8 @@ class ImageSink(_Base):
     def _path(self, p: int) -> Path:
         path = self.stream.path
         if self.stream.kind == "sequence":
-            names = self.plan.frame_names
-            name = names[p] if names else frame_name(self.plan.exr_name, self.info.start + p * self.info.step)
-            path = path / f"{name}{self.plan.image_ext}"
+            assert self.plan.names is not None
+            path = path / f"{self.plan.names.view(p)}{self.plan.image_ext}"
         return path
 
     def done(self, p: int) -> bool:
@@ -155,7 +157,8 @@ class ExrSink(_Base):
             self.state.finish()
 
     def _path(self, p: int) -> Path:
-        return self.dir / f"{frame_name(self.plan.exr_name, self.info.start + p * self.info.step)}.exr"
+        assert self.plan.names is not None
+        return self.dir / f"{self.plan.names.exr(p)}.exr"
 
     def done(self, p: int) -> bool:
         return self.state.complete(self._path(p), self.info.eye_width, self.info.eye_height)
@@ -191,7 +194,7 @@ class PreviewSink(_Base):
 
     def __init__(self, plan: OutputPlan, cfg: PipelineConfig, total: int | None):
         assert plan.preview_dir is not None
-        self.dir, self.name, self.count = plan.preview_dir, plan.exr_name, 0
+        self.dir, self.names, self.count = plan.preview_dir, plan.names, 0
         self.every = cfg.output.preview_every or (max(1, -(-total // 5)) if total else 250)
 
     def __enter__(self) -> PreviewSink:
@@ -206,7 +209,8 @@ class PreviewSink(_Base):
         if k % self.every:
             return
         for kind, img in frame_previews(frame.pair, frame.disparity, frame.views).items():
-            path = self.dir / f"{frame_name(self.name, frame.pair.index)}.{kind}.png"
+            assert self.names is not None
+            path = self.dir / f"{self.names.preview(p)}.{kind}.png"
             write_image(path, img.astype(np.float32) / 255.0, np.uint8)
 
 

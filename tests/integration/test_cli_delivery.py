@@ -4,6 +4,7 @@ before any work."""
 
 from __future__ import annotations
 
+import os
 from fractions import Fraction
 from pathlib import Path
 
@@ -42,3 +43,117 @@ def test_audio_covers_exactly_the_converted_span(cli, media, tmp_path, ext, sele
     assert video == pytest.approx(3 * step / 24, abs=2e-3)  # 3 frames at 24/step fps
     # copied AAC is cut at packet boundaries: within half a packet (1024 samples) at each end
     assert abs(audio - video) <= 1024 / rate + 2e-3, (audio, video)
+
+
+def test_frame_folder_exports_keep_the_plate_names_and_numbers(cli, media, tmp_path):
+    r = cli(
+        media["frame_folder"],
+        *RANGE,
+        "--export",
+        "disparity",
+        "--views",
+        "2",
+        "--pack",
+        "frames",
+        "--frames",
+        "2",
+        "-o",
+        tmp_path,
+        "-q",
+    )
+    assert r.rc == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.glob("*.exr")) == [
+        "sh010_disparity.1001.exr",
+        "sh010_disparity.1002.exr",
+    ]
+    for view in ("L", "R"):
+        assert sorted(p.name for p in (tmp_path / f"sh010_s2v_{view}").iterdir()) == [
+            "sh010.1001.png",
+            "sh010.1002.png",
+        ]
+    r = cli(
+        media["frame_folder"],
+        *RANGE,
+        "--export",
+        "disparity",
+        "--name",
+        "comp_disp.####",
+        "--start",
+        "1",
+        "--frames",
+        "1",
+        "-o",
+        tmp_path / "named",
+        "-q",
+    )
+    assert r.rc == 0, r.stderr
+    assert [p.name for p in (tmp_path / "named").glob("*.exr")] == ["comp_disp.1002.exr"]
+
+
+def test_video_exports_count_from_the_frame_offset(cli, media, tmp_path):
+    r = cli(
+        media["sbs_video"],
+        *RANGE,
+        "--export",
+        "disparity",
+        "--start",
+        "2",
+        "--frames",
+        "2",
+        "--frame-offset",
+        "1001",
+        "-o",
+        tmp_path,
+        "-q",
+    )
+    assert r.rc == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.glob("*.exr")) == ["scene_SBS.001003.exr", "scene_SBS.001004.exr"]
+
+
+def test_one_file_name_for_two_outputs_fails_before_the_auto_range(cli, media, tmp_path):
+    r = cli(
+        media["left_video"],
+        media["right_video"],
+        "--positions",
+        "0",
+        "1",
+        "--pack",
+        "separate",
+        "-o",
+        tmp_path / "x.mp4",
+    )
+    assert r.rc == 1
+    assert r.error_lines == [
+        f"stereo2view: error: -o {tmp_path / 'x.mp4'}: this run writes 2 files: give a folder"
+    ]
+    assert "auto range" not in r.stderr
+
+
+def test_trailing_slash_output_is_a_folder(cli, media, tmp_path):
+    r = cli(
+        media["sbs_video"],
+        *RANGE,
+        "--views",
+        "2",
+        "--pack",
+        "separate",
+        "--frames",
+        "1",
+        "-o",
+        f"{tmp_path}/out.mkv/",
+        "-q",
+    )
+    assert r.rc == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "out.mkv").iterdir()) == [
+        "scene_SBS_s2v_view0.mp4",
+        "scene_SBS_s2v_view1.mp4",
+    ]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders (unit test covers it)")
+def test_read_only_output_folder_fails_before_the_auto_range(cli, media, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    r = cli(media["sbs_video"], "--export", "disparity", "-o", ro / "exr")
+    assert r.rc == 1 and "is read-only" in r.stderr and "auto range" not in r.stderr

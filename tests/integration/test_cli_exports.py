@@ -82,7 +82,7 @@ def test_accuracy_through_a_compressed_video_and_a_frame_folder(cli, media, gt, 
         assert m["bad2"] < 6.0, m
     r = cli(media["frame_folder"], *RANGE, "--export", "disparity", "-o", tmp_path / "f", "-q")
     assert r.rc == 0, r.stderr
-    ch, _ = read_exr(tmp_path / "f" / "sh010.000005.exr")
+    ch, _ = read_exr(tmp_path / "f" / "sh010_disparity.1006.exr")  # the plate sh010.1006
     assert disparity_metrics(-ch["disparityL.x"], gt(5))["bad2"] < 3.0
 
 
@@ -143,8 +143,8 @@ def test_views_and_exports_together(cli, media, tmp_path):
     try:
         assert sorted(p.name for p in root.iterdir()) == [
             "pair.000000.exr",
-            "pair_s2v_view0.png",
-            "pair_s2v_view1.png",
+            "pair_s2v_p0.25.png",
+            "pair_s2v_p0.75.png",
         ]
         ch, _ = read_exr(root / "pair.000000.exr")
         assert set(ch) == CONFIDENCE

@@ -131,7 +131,10 @@ def test_two_videos_in_two_videos_out(cli, media, tmp_path):
     )
     assert r.rc == 0, r.stderr
     outs = sorted(tmp_path.glob("*.mp4"))
-    assert [p.name for p in outs] == ["cam_s2v_view0.mp4", "cam_s2v_view1.mp4"]
+    assert [p.name for p in outs] == [
+        "cam_s2v_p0.25.mp4",
+        "cam_s2v_p0.75.mp4",
+    ]  # the positions: neither is an eye
     assert all(probe(p)["frames"] == 5 and probe(p)["audio"] for p in outs)  # audio of the left input
 
 
@@ -165,7 +168,7 @@ def test_frame_folder_keeps_names_format_and_bit_depth(cli, media, tmp_path):
     assert r.rc == 0, r.stderr
     # left/ + right/ in, two views out: one folder per view, like the input
     folders = sorted(p for p in tmp_path.iterdir() if p.is_dir())
-    assert [p.name for p in folders] == ["sh010_s2v_view0", "sh010_s2v_view1"]
+    assert [p.name for p in folders] == ["sh010_s2v_p0.25", "sh010_s2v_p0.75"]  # named by position
     for f in folders:
         files = sorted(p.name for p in f.iterdir())
         assert files == [f"sh010.{1001 + i}.png" for i in range(6)]
@@ -218,7 +221,7 @@ def test_jps_still_and_default_name(cli, media, tmp_path):
 def test_float_exr_pair_stays_float(cli, media, tmp_path):
     r = cli(media["exr_left"], media["exr_right"], *RANGE, "--positions", "0.5", "-o", tmp_path, "-q")
     assert r.rc == 0, r.stderr
-    out = tmp_path / "plate_s2v_view0.exr"
+    out = tmp_path / "plate_s2v_p0.5.exr"
     img, dtype = read_image(out)
     assert dtype == np.float32 and img.max() > 1.5  # HDR values kept, not clipped to [0, 1]
 
@@ -238,7 +241,7 @@ def test_extrapolated_positions(cli, media, tmp_path):
         "-q",
     )
     assert r.rc == 0, r.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["pair_s2v_view0.png", "pair_s2v_view1.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pair_s2v_p-0.5.png", "pair_s2v_p1.5.png"]
 
 
 def test_existing_output_is_replaced_only_when_complete(cli, media, tmp_path):

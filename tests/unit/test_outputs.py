@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stereo2view import outputs
 from stereo2view.config import build_config
-from stereo2view.errors import S2VError
+from stereo2view.errors import OutputError, S2VError
 from stereo2view.io.layouts import Layout
 from stereo2view.io.source import SourceInfo
-from stereo2view.outputs import frame_name, output_stem, plan_outputs
+from stereo2view.outputs import FrameNames, frame_name, name_pattern, output_stem, plan_outputs
 
 W, H = 64, 48
 
@@ -85,7 +86,7 @@ def test_frames_and_image_sources(tmp_path):
     assert p.streams[0].kind == "sequence" and p.image_dtype == np.uint16 and p.frame_names == ("a", "b")
     pair = info("pair", None, "x_L")
     p = plan([tmp_path / "x_L.png", tmp_path / "x_R.png"], {"positions": (0.5,)}, pair)
-    assert p.streams[0].path == tmp_path / "x_s2v_view0.png" and p.streams[0].kind == "image"
+    assert p.streams[0].path == tmp_path / "x_s2v_p0.5.png" and p.streams[0].kind == "image"
 
 
 def test_output_file_name_and_preview_folders(tmp_path):
@@ -101,8 +102,8 @@ def test_output_file_name_and_preview_folders(tmp_path):
 @pytest.mark.parametrize(
     "explicit,output,match",
     [
-        ({"views": 3, "pack": "separate"}, "x.mp4", "3 outputs; give a folder"),
-        ({"positions": (0, 1)}, "x.png", "a video; give a matching file name"),
+        ({"views": 3, "pack": "separate"}, "x.mp4", "this run writes 3 files: give a folder"),
+        ({"positions": (0, 1)}, "x.png", "a video: give a matching file name"),
         ({"export": "disparity"}, "x.mp4", "EXRs only"),
         ({"views": 1, "pack": "frames"}, "x.mp4", "an image sequence"),
         ({"views": 9, "quilt_grid": (2, 2)}, None, "do not fit a 2x2 quilt"),
@@ -111,3 +112,50 @@ def test_output_file_name_and_preview_folders(tmp_path):
 def test_impossible_requests_fail_before_the_first_frame(tmp_path, explicit, output, match):
     with pytest.raises(S2VError, match=match):
         plan([tmp_path / "m.mp4"], explicit, output=Path(tmp_path / output) if output else None)
+
+
+def test_trailing_slash_means_a_folder(tmp_path):
+    p = plan([tmp_path / "m.mp4"], {"views": 3, "pack": "separate"}, output=f"{tmp_path}/out.mkv/")
+    assert [s.path.parent for s in p.streams] == [tmp_path / "out.mkv"] * 3
+
+
+def test_unwritable_output_folder_fails_in_the_plan(tmp_path, monkeypatch):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = outputs.os.access
+    monkeypatch.setattr(outputs.os, "access", lambda path, mode: Path(path) != ro and real(path, mode))
+    with pytest.raises(OutputError, match=f"cannot write into {ro}/new/deeper: {ro} is read-only"):
+        plan([tmp_path / "m.mp4"], {"export": "disparity"}, output=ro / "new" / "deeper")
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        plan([tmp_path / "m.mp4"], {"export": "disparity"}, output=tmp_path / "file" / "sub")
+
+
+def test_plates_keep_their_names_and_numbers(tmp_path):
+    src = info("frames", None, "shot", names=["sh010.1001", "sh010.1002"], dtype=np.uint16)
+    p = plan(
+        [tmp_path / "shot"], {"views": 2, "pack": "frames", "export": "disparity"}, src, image_ext=".exr"
+    )
+    assert p.names is not None
+    assert [p.names.view(i) for i in range(2)] == ["sh010.1001", "sh010.1002"]
+    assert [p.names.exr(i) for i in range(2)] == ["sh010_disparity.1001", "sh010_disparity.1002"]
+    p = plan([tmp_path / "shot"], {"export": "depth,confidence", "focal_px": 1.0, "baseline": 1.0}, src)
+    assert p.names is not None and p.names.exr(1) == "sh010_depth.1002"
+    p = plan([tmp_path / "shot"], {"export": "disparity", "name": "comp_####"}, src)
+    assert p.names is not None and p.names.exr(0) == "comp_1001"
+
+
+def test_videos_number_from_zero_or_the_frame_offset(tmp_path):
+    p = plan([tmp_path / "m.mp4"], {"export": "disparity"})
+    assert p.names is not None and p.names.exr(2) == "movie_SBS.000002"
+    p = plan([tmp_path / "m.mp4"], {"export": "disparity", "frame_offset": 1001, "name": "m_disp.%04d"})
+    assert p.names is not None and p.names.exr(2) == "m_disp.1003"
+    names = FrameNames("clip", start=4, step=2, offset=1000)
+    assert names.number(3) == 1010 and names.view(3) == "clip.001010"
+
+
+@pytest.mark.parametrize("text", ["plain", "a.%04d.%04d", "x####y%d", "dir/x.####"])
+def test_name_pattern_needs_one_placeholder(text):
+    with pytest.raises(S2VError, match="one frame-number placeholder"):
+        name_pattern(text)
+    assert name_pattern("sh010.####") == "sh010.%04d" and name_pattern("a_%06d") == "a_%06d"
