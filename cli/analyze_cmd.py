@@ -8,6 +8,7 @@ import sys
 import threading
 from pathlib import Path
 
+from .._text import plural
 from ..analysis import AnalysisOptions, analyze, plot_report
 from ..config import LAYOUTS
 from ..errors import OutputError
@@ -82,8 +83,9 @@ def _fmt_stats(d: dict, unit: str) -> str:
 def format_report(rep: dict) -> str:
     """The human-readable report (stdout without --json)."""
     lines = [
-        f"{rep['input']}: eyes {rep['eye_width']}x{rep['eye_height']}, {rep['frames_decoded']} frame(s), "
-        f"{len(rep['shots'])} shot(s) (cuts at {', '.join(map(str, rep['cuts'])) or 'none'}), "
+        f"{rep['input']}: eyes {rep['eye_width']}x{rep['eye_height']}, "
+        f"{plural(rep['frames_decoded'], 'frame')}, {plural(len(rep['shots']), 'shot')} "
+        f"(cuts at {', '.join(map(str, rep['cuts'])) or 'none'}), "
         f"{rep['frames_sampled']} sampled (every {rep['sample_every']})",
     ]
     for s in [*rep["shots"], rep["overall"]]:

@@ -15,6 +15,7 @@ import threading
 from collections.abc import Sequence
 from contextlib import contextmanager
 
+from .._text import plural
 from ..config import DEFAULT_RANGE_TEXT, DEFAULT_VIEWS, SETTINGS, build_config, stage_titles
 from ..settings import Setting
 from .main import PROG, SUBCOMMANDS, Parser, global_options, setup_logging, version_string
@@ -242,7 +243,8 @@ def main(argv: Sequence[str]) -> int:
     if not args.quiet:
         secs = sum(result.seconds.values())
         print(
-            f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})"
+            f"{PROG}: {plural(result.frames, 'frame')} in {secs:.1f}s "
+            f"(range {result.range}, {result.backend})"
             + (f"; {result.kept} kept from the interrupted run" if result.kept else ""),
             file=sys.stderr,
         )

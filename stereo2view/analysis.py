@@ -41,7 +41,12 @@ from threading import Event
 import cv2
 import numpy as np
 
-from .disparity.autorange import coarse_dense_disparities, match_disparities, range_with_margin
+from .disparity.autorange import (
+    StereoEvidence,
+    coarse_dense_disparities,
+    match_disparities,
+    range_with_margin,
+)
 from .errors import Cancelled, S2VError
 from .preview import draw_text, nice_ticks
 from .types import StereoPair
@@ -133,6 +138,7 @@ class AnalysisReport:
     options: AnalysisOptions
     histogram: tuple[Sequence[float], Sequence[int]] = ((), ())  # bin edges (px), counts, all samples
     cut_distances: list[tuple[int, float]] = field(default_factory=list)
+    stereo: StereoEvidence | None = None  # do the two eyes look like a stereo pair?
 
     def to_dict(self) -> dict:
         o = self.options
@@ -144,6 +150,13 @@ class AnalysisReport:
             "frames_sampled": self.frames_sampled,
             "sample_every": self.every,
             "cuts": self.cuts,
+            "stereo": None
+            if self.stereo is None
+            else {
+                "looks_like_stereo": self.stereo.stereo,
+                "row_matches": self.stereo.row_matches,
+                "matches": self.stereo.matches,
+            },
             "suggested_range": list(self.overall.suggested_range or ()),
             "comfort_positions": list(self.overall.comfort_positions),
             "overall": _shot_dict(self.overall),
@@ -217,11 +230,14 @@ class CutDetector:
 # Estimation and statistics
 
 
-def frame_disparities(pair: StereoPair, max_width: int = 480) -> np.ndarray:
+def frame_disparities(
+    pair: StereoPair, max_width: int = 480, stats: list[tuple[int, int]] | None = None
+) -> np.ndarray:
     """Disparity values of one frame, px at input resolution (step 3 of the module docstring):
     coarse dense SGBM over the sparse span widened by half; the sparse values when the dense
-    estimate finds too little."""
-    sparse = match_disparities(pair)
+    estimate finds too little. ``stats``: the sparse match counts are appended to it
+    (:func:`~stereo2view.disparity.autorange.match_disparities`)."""
+    sparse = match_disparities(pair, stats=stats)
     if sparse.size >= 10:
         lo, hi = (float(v) for v in np.percentile(sparse, (0.5, 99.5)))
     else:
@@ -302,6 +318,7 @@ def analyze(
     cut_frames: list[int] = []
     distances: list[tuple[int, float]] = []
     decoded = since_sample = 0
+    match_stats: list[tuple[int, int]] = []
     for pair in pairs:
         if stop is not None and stop.is_set():
             raise Cancelled(f"interrupted after {decoded} frame(s)")
@@ -317,7 +334,7 @@ def analyze(
         shot = shots[-1]
         shot.end, shot.frames = pair.index, shot.frames + 1
         if since_sample % every == 0:
-            v = frame_disparities(pair, o.max_width)
+            v = frame_disparities(pair, o.max_width, match_stats)
             if v.size > o.values_per_frame:
                 v = rng.choice(v, o.values_per_frame, replace=False)
             shot_values[-1].append(v)
@@ -345,6 +362,14 @@ def analyze(
         bins = max(1, min(120, hi - lo))
         counts, edges = np.histogram(pooled, bins=bins, range=(lo, max(hi, lo + 1)))
         hist = ([round(float(e), 3) for e in edges], [int(c) for c in counts])
+    stereo = StereoEvidence(sum(r for r, _ in match_stats), sum(m for _, m in match_stats), len(samples))
+    if not stereo.stereo:
+        log.warning(
+            "%s: the two eyes do not look like a stereo pair (%s): a 2D input, or the wrong --layout? "
+            "The disparities below are then meaningless",
+            name or "input",
+            stereo.describe(),
+        )
     return AnalysisReport(
         name,
         eye_width,
@@ -359,6 +384,7 @@ def analyze(
         o,
         hist,
         distances,
+        stereo,
     )
 
 

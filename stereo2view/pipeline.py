@@ -25,8 +25,9 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from threading import Event
 
+from ._text import plural
 from .config import PipelineConfig
-from .disparity.autorange import estimate_range, sample_selection
+from .disparity.autorange import estimate_range, sample_selection, stereo_evidence
 from .disparity.base import DisparityBackend, backend_accepts, create_backend
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
@@ -40,7 +41,7 @@ from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunResult", "run", "search_range"]
+__all__ = ["RunResult", "run", "search_range", "check_stereo"]
 
 ProgressFn = Callable[[int, "int | None"], None]
 STAGES = ("decode", "disparity", "synthesis", "encode", "export")
@@ -73,19 +74,62 @@ def _backend(cfg: PipelineConfig) -> DisparityBackend:
         raise S2VError(f"--model {d.model}{what}: {e}") from None
 
 
-def search_range(cfg: PipelineConfig, info: SourceInfo) -> DisparityRange:
-    """The range to search: the configured one, else the automatic estimate from a few pairs
-    spread over the selection (falling back to the default range for the eye width)."""
-    drange = cfg.disparity.range_for(info.eye_width)
-    if cfg.disparity.range is not None:
-        return drange
+def _sample_pairs(cfg: PipelineConfig, info: SourceInfo) -> list[StereoPair]:
+    """5 pairs spread over the selection (videos: over its first 10 s)."""
     fps = float(info.output_fps) if info.output_fps else None
     offset, count, stride = sample_selection(info.frame_count, 5, info.kind in ("video", "two_videos"), fps)
     with cfg.input.open(skip=offset, count=count, stride=stride) as src:
-        pairs = list(src)
-    est = estimate_range(pairs, fallback=drange)
+        return list(src)
+
+
+def search_range(
+    cfg: PipelineConfig, info: SourceInfo, samples: list[StereoPair] | None = None
+) -> DisparityRange:
+    """The range to search: the configured one, else the automatic estimate from a few pairs
+    spread over the selection (``samples``, else :func:`_sample_pairs`; falling back to the
+    default range for the eye width)."""
+    drange = cfg.disparity.range_for(info.eye_width)
+    if cfg.disparity.range is not None:
+        return drange
+    est = estimate_range(samples if samples is not None else _sample_pairs(cfg, info), fallback=drange)
     est.announce()
     return est.range
+
+
+def check_stereo(info: SourceInfo, samples: list[StereoPair]) -> None:
+    """A layout guessed from the aspect ratio alone must give halves that look like a stereo pair
+    (:func:`~stereo2view.disparity.autorange.stereo_evidence`); else :class:`InputError` (a 2D
+    video is not converted into scrambled views). An explicit ``--layout`` skips the check."""
+    if info.layout_source != "aspect ratio" or info.layout is None:
+        return
+    ev = stereo_evidence(samples)
+    log.debug("stereo evidence: %s", ev.describe())
+    if not ev.stereo:
+        name = info.paths[0].name if info.paths else info.input_stem
+        halves = "halves" if info.layout.horizontal else "top and bottom"
+        w, h = info.eye_width, info.eye_height
+        w, h = (2 * w, h) if info.layout.horizontal else (w, 2 * h)  # the packed frame
+        raise InputError(
+            f"{name}: the {halves} do not look like a stereo pair ({ev.describe()}; a stereo pair "
+            f"has most on agreeing rows): is it a 2D video? Its layout {info.layout.value} was only "
+            f"guessed from the {w}x{h} aspect ratio; give --layout {info.layout.value} (or "
+            "sbs/tab/htab) to convert it anyway"
+        )
+
+
+def _layout_text(info: SourceInfo) -> str:
+    """``, hsbs (aspect ratio guess), left eye first`` for the plan's log line."""
+    first = "right eye first" if info.swap_eyes else "left eye first"
+    if info.layout is None:
+        return (
+            f", separate eyes, {'right' if info.swap_eyes else 'left'} input first"
+            if info.kind != "frames"
+            else ""
+        )
+    src = f" from the {info.layout_source}" if info.layout_source else ""
+    if info.layout_source == "aspect ratio":
+        src = " guessed from the aspect ratio"
+    return f", {info.layout.value}{src}, {first}"
 
 
 def _log_plan(
@@ -93,16 +137,16 @@ def _log_plan(
 ) -> None:
     positions = cfg.views.positions if plan.streams else ()
     log.info(
-        "%s: %s, %dx%d per eye%s, %s frame(s); range %s, model %s; %d view(s) at %s; pack %s",
+        "%s: %s, %dx%d per eye%s, %s; range %s, model %s; %s at %s; pack %s",
         output_stem(info),
         info.kind,
         info.eye_width,
         info.eye_height,
-        f", {info.layout.value}" if info.layout is not None else "",
-        info.frame_count or "?",
+        _layout_text(info),
+        plural(info.frame_count, "frame"),
         drange,
         cfg.disparity.model,
-        len(positions),
+        plural(len(positions), "view"),
         " ".join(f"{p:g}" for p in positions) or "-",
         plan.pack,
     )
@@ -155,7 +199,11 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
         info = source.info
         # Every output is decided (and checked writable) before any frame is read for the range.
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
-        drange = search_range(cfg, info)
+        guessed = info.layout_source == "aspect ratio"
+        samples = _sample_pairs(cfg, info) if guessed or cfg.disparity.range is None else None
+        if samples is not None:
+            check_stereo(info, samples)
+        drange = search_range(cfg, info, samples)
         positions = cfg.views.positions if plan.streams else ()
         tfilter = TemporalFilter(cfg.temporal) if cfg.temporal.active_for(info.kind) else None
         _log_plan(cfg, info, plan, drange, tfilter)
@@ -176,8 +224,8 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
         t = time.perf_counter()
     seconds["encode"] += time.perf_counter() - t  # closing the videos flushes the encoders
     if total is not None and done != total:
-        log.info("decoded %d frame(s); the container announced %d", done, total)
-    log.info("done: %d frame(s); %s", done, ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
+        log.info("decoded %s; the container announced %d", plural(done, "frame"), total)
+    log.info("done: %s; %s", plural(done, "frame"), ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
     return RunResult(plan.paths, done, seconds, drange, cfg.disparity.model, tuple(positions), kept)
 
 
@@ -222,7 +270,7 @@ class _Loop:
             for pair in queued:
                 if stop is not None and stop.is_set():
                     raise Cancelled(
-                        f"interrupted after {start + writer.completed} frame(s); complete "
+                        f"interrupted after {plural(start + writer.completed, 'frame')}; complete "
                         "segments/frames kept (rerun with --resume to continue)"
                     )
                 disp = self.estimate(done, pair)

@@ -19,6 +19,7 @@ import logging
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -134,6 +135,7 @@ def match_disparities(
     features: int = 4000,
     ratio: float = 0.8,
     max_dy: float | None = None,
+    stats: list[tuple[int, int]] | None = None,
 ) -> np.ndarray:
     """Signed disparities ``x_L - x_R`` (px at input resolution) of sparse matches, ``(N,)`` float32.
 
@@ -141,7 +143,7 @@ def match_disparities(
     about ``features`` ORB points per view, spread over a grid of tiles; a match is kept when it
     passes Lowe's ratio test (``ratio``), is mutual, and its rows agree within ``max_dy`` px at
     input resolution (default ``max(1.5, H / 400)``; the pair must be rectified) with
-    ``|d| < W / 2``.
+    ``|d| < W / 2``. ``stats``: ``(kept, mutual matches)`` is appended to it.
     """
     h, w = pair.height, pair.width
     scale = min(1.0, max_width / w)
@@ -177,7 +179,53 @@ def match_disparities(
     a, b = pl[ql] / scale, pr[tr] / scale  # (N, 2) at input resolution
     d = a[:, 0] - b[:, 0]
     keep = (np.abs(a[:, 1] - b[:, 1]) <= max_dy) & (np.abs(d) < w / 2)
+    if stats is not None:
+        stats.append((int(keep.sum()), len(ql)))
     return d[keep].astype(np.float32)
+
+
+@dataclass(frozen=True)
+class StereoEvidence:
+    """Whether two "eyes" look like a rectified stereo pair (:func:`stereo_evidence`).
+
+    ``row_matches``: mutual, ratio-tested ORB matches whose rows agree (what a rectified pair
+    gives); ``matches``: all mutual ratio-tested matches. Unrelated halves (a 2D frame cut in
+    two) give few matches, and those few fall on random rows.
+    """
+
+    row_matches: int
+    matches: int
+    frames: int
+
+    #: At least this many row-consistent matches (over all frames, like ``--range auto``) ...
+    MIN_ROW_MATCHES: ClassVar[int] = 30
+    #: ... and at least this share of all matches on agreeing rows (random rows: ~ 2 * max_dy / H;
+    #: measured: rectified pairs 92-98 %, halves of 2D frames 0-2 %).
+    MIN_ROW_SHARE: ClassVar[float] = 0.5
+
+    @property
+    def share(self) -> float:
+        return self.row_matches / self.matches if self.matches else 0.0
+
+    @property
+    def stereo(self) -> bool:
+        return self.row_matches >= self.MIN_ROW_MATCHES and self.share >= self.MIN_ROW_SHARE
+
+    def describe(self) -> str:
+        return (
+            f"{self.row_matches} of {self.matches} feature matches on agreeing rows over "
+            f"{self.frames} frame{'s' if self.frames != 1 else ''} ({100 * self.share:.0f} %)"
+        )
+
+
+def stereo_evidence(pairs: Iterable[StereoPair]) -> StereoEvidence:
+    """Count the row-consistent sparse matches of ``pairs`` (:class:`StereoEvidence`)."""
+    stats: list[tuple[int, int]] = []
+    n = 0
+    for pair in pairs:
+        match_disparities(pair, stats=stats)
+        n += 1
+    return StereoEvidence(sum(r for r, _ in stats), sum(m for _, m in stats), n)
 
 
 def _percentiles(d: np.ndarray) -> dict[str, float]:

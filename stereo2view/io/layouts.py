@@ -354,6 +354,15 @@ def detect_layout(
     first), then stream metadata (:func:`layout_from_metadata`), then the aspect ratio
     (:func:`layout_from_aspect`, logged as a guess).
     """
+    lay, swap, _ = detect_layout_source(path, width, height, metadata)
+    return lay, swap
+
+
+def detect_layout_source(
+    path: str | Path, width: int, height: int, metadata: Mapping[str, object] | None = None
+) -> tuple[Layout, bool, str]:
+    """:func:`detect_layout` plus where the answer came from: ``"filename tag"``, ``"JPS
+    extension"``, ``"stream metadata"`` or ``"aspect ratio"`` (a guess)."""
     p = Path(path)
     found = layout_from_tags(p)
     source = "filename tag"
@@ -362,7 +371,7 @@ def detect_layout(
     if found is None:
         found, source = layout_from_metadata(metadata), "stream metadata"
     if found is None:
-        found = (layout_from_aspect(width, height), False)
+        found, source = (layout_from_aspect(width, height), False), "aspect ratio"
         log.info(
             "%s: no layout tag or metadata; guessing %s from the %dx%d aspect ratio",
             p.name,
@@ -372,4 +381,4 @@ def detect_layout(
         )
     else:
         log.debug("%s: layout %s (swap=%s) from %s", p.name, found[0].value, found[1], source)
-    return found
+    return found[0], found[1], source

@@ -24,7 +24,7 @@ import numpy as np
 
 from stereo2view.errors import InputError
 from stereo2view.io.frames import JPS_SUFFIX, FrameSet, find_frames, is_image_path, read_image
-from stereo2view.io.layouts import Layout, detect_layout, layout_from_tags, split_packed
+from stereo2view.io.layouts import Layout, detect_layout_source, layout_from_tags, split_packed
 from stereo2view.io.video import VideoReader, is_video_path
 from stereo2view.types import StereoPair
 
@@ -55,6 +55,8 @@ class SourceInfo:
     * ``start``/``step``: the selection, in source frames.
     * ``paths``: the input paths as given; ``frame_paths``: for frame folders and images, the
       left (or packed) file of each selected frame, else ``None``.
+    * ``layout_source``: where the layout came from (``"filename tag"``, ``"stream metadata"``,
+      ``"aspect ratio"`` (a guess), ``"--layout"``, ...; ``""`` for separate eyes).
     * ``width``/``height``: aliases of ``eye_width``/``eye_height``.
     """
 
@@ -74,6 +76,7 @@ class SourceInfo:
     step: int = 1
     paths: list[Path] = field(default_factory=list)
     frame_paths: list[Path] | None = None
+    layout_source: str = ""
 
     @property
     def width(self) -> int:
@@ -146,14 +149,16 @@ def _selection(n: int, start: int, frames: int | None, step: int) -> range:
 
 def _resolve_layout(
     path: Path, width: int, height: int, layout: str | Layout, swap_eyes: bool, metadata: dict | None
-) -> tuple[Layout, bool]:
-    """Layout and eye order for a packed input.
+) -> tuple[Layout, bool, str]:
+    """Layout, eye order and where the layout came from, for a packed input.
 
-    ``layout="auto"``: :func:`detect_layout`. An explicit layout keeps the file's own eye order
-    (right first for ``.jps`` or an ``RL`` tag). ``swap_eyes`` then flips the result.
+    ``layout="auto"``: :func:`~stereo2view.io.layouts.detect_layout_source`. An explicit layout
+    keeps the file's own eye order (right first for ``.jps`` or an ``RL`` tag). ``swap_eyes``
+    then flips the result.
     """
+    source = "--layout"
     if _is_auto(layout):
-        lay, swap = detect_layout(path, width, height, metadata)
+        lay, swap, source = detect_layout_source(path, width, height, metadata)
     else:
         try:
             lay = Layout(str(getattr(layout, "value", layout)).lower())
@@ -162,7 +167,7 @@ def _resolve_layout(
             raise InputError(f"unknown layout {layout!r} (expected one of: {names})") from None
         tagged = layout_from_tags(path)
         swap = path.suffix.lower() == JPS_SUFFIX or (tagged is not None and tagged[1])
-    return lay, swap != bool(swap_eyes)
+    return lay, swap != bool(swap_eyes), source
 
 
 def _split(img: np.ndarray, layout: Layout, swap: bool, where: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -254,7 +259,9 @@ def _open_video(
     path: Path, layout: str | Layout, swap_eyes: bool, start: int, frames: int | None, step: int
 ) -> StereoSource:
     reader = VideoReader(path)
-    lay, swap = _resolve_layout(path, reader.width, reader.height, layout, swap_eyes, reader.metadata)
+    lay, swap, lay_source = _resolve_layout(
+        path, reader.width, reader.height, layout, swap_eyes, reader.metadata
+    )
     if (reader.width if lay.horizontal else reader.height) % 2:
         raise InputError(
             f"{path.name}: {lay.value} frame {reader.width}x{reader.height} has an odd split size"
@@ -276,8 +283,9 @@ def _open_video(
         start=start,
         step=step,
         paths=[path],
+        layout_source=lay_source,
     )
-    log.info(
+    log.debug(
         "%s: %s video %dx%d, eyes %dx%d, %s fps",
         path.name,
         lay.value,
@@ -417,6 +425,7 @@ def _open_stills(
     folder's tag, else ``.jps``/aspect ratio (:func:`_resolve_layout`).
     """
     lay: Layout | None = None
+    lay_source = ""
     swap = bool(swap_eyes)
     first_packed: tuple[np.ndarray, np.dtype] | None = None
     if packed:
@@ -425,9 +434,9 @@ def _open_stills(
         h, w = first_packed[0].shape[:2]
         tagged = layout_from_tags(first) or (layout_from_tags(folder) if folder is not None else None)
         if _is_auto(layout) and tagged is not None:
-            lay, swap = tagged[0], tagged[1] != bool(swap_eyes)
+            lay, swap, lay_source = tagged[0], tagged[1] != bool(swap_eyes), "filename tag"
         else:
-            lay, swap = _resolve_layout(first, w, h, layout, swap_eyes, None)
+            lay, swap, lay_source = _resolve_layout(first, w, h, layout, swap_eyes, None)
 
     def load(
         item: Path | tuple[Path, Path], decoded: tuple[np.ndarray, np.dtype] | None = None
@@ -472,11 +481,12 @@ def _open_stills(
         step=step,
         paths=inputs,
         frame_paths=[Path(it) if packed else Path(it[0]) for it in items],
+        layout_source=lay_source,
     )
-    log.info(
-        "%s: %d %s frame(s), eyes %dx%d%s",
+    log.debug(
+        "%s: %s (%s), eyes %dx%d%s",
         input_stem,
-        len(items),
+        f"{len(items)} frame{'' if len(items) == 1 else 's'}",
         kind,
         ew,
         eh,

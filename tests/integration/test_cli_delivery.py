@@ -157,3 +157,45 @@ def test_read_only_output_folder_fails_before_the_auto_range(cli, media, tmp_pat
     ro.chmod(0o555)
     r = cli(media["sbs_video"], "--export", "disparity", "-o", ro / "exr")
     assert r.rc == 1 and "is read-only" in r.stderr and "auto range" not in r.stderr
+
+
+@pytest.fixture(scope="module")
+def mono_video(tmp_path_factory) -> Path:
+    """A 2D 16:9 clip (one view of the test scene, moving): no tag, so guessed half-SBS."""
+    from integration_media import to_u8
+
+    from stereo2view.samples import write_sbs_video
+    from stereo2view.synthetic import layered_scene
+
+    frames = [
+        to_u8(layered_scene(192, 108, -6, 8, rect=(60 + 3 * i, 30, 50, 40), seed=i)[0]) for i in range(6)
+    ]
+    return write_sbs_video(tmp_path_factory.mktemp("mono") / "holiday.mp4", frames)
+
+
+def test_a_2d_video_guessed_as_half_sbs_stops_with_a_clear_message(cli, mono_video, tmp_path):
+    r = cli(mono_video, "--positions", "0.25", "0.75", "-o", tmp_path / "out.mp4")
+    assert r.rc == 1, r.stderr
+    (line,) = r.error_lines
+    assert "do not look like a stereo pair" in line and "is it a 2D video?" in line
+    assert "--layout hsbs" in line and "192x108" in line
+    assert not (tmp_path / "out.mp4").exists()
+    r = cli(
+        mono_video,
+        "--layout",
+        "hsbs",
+        "--positions",
+        "0.25",
+        "0.75",
+        "--frames",
+        "2",
+        "-o",
+        tmp_path / "o.mp4",
+        "-q",
+    )
+    assert r.rc == 0, r.stderr  # an explicit layout converts it anyway
+
+
+def test_analyze_warns_about_a_2d_video(cli, mono_video, tmp_path):
+    r = cli("analyze", mono_video, "-o", tmp_path)
+    assert "warning" in r.stderr and "do not look like a stereo pair" in r.stderr
