@@ -12,6 +12,7 @@ import logging
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from contextlib import contextmanager
 
@@ -154,13 +155,34 @@ def explicit_settings(args: argparse.Namespace) -> dict:
 
 
 class _Progress:
-    """tqdm bar fed by the pipeline's ``progress(done, total)`` callback."""
+    """Progress fed by the pipeline's ``progress(done, total)`` callback: a tqdm bar on a
+    terminal; otherwise (a log file, a pipe) one line every ``every_pct`` % of a known total (every
+    ``every_frames`` frames of an unknown one), so logs do not fill with redrawn bars."""
 
-    def __init__(self, enabled: bool):
+    def __init__(self, enabled: bool, tty: bool | None = None, every_pct: int = 10, every_frames: int = 100):
         self.enabled, self.bar = enabled, None
+        self.tty = sys.stderr.isatty() if tty is None else tty
+        self.every_pct, self.every_frames = every_pct, every_frames
+        self._last_step, self._t0 = -1, 0.0
+
+    def _line(self, done: int, total: int | None) -> None:
+        if done == 0:
+            self._t0 = time.perf_counter()
+            return
+        step = done * 100 // (total * self.every_pct) if total else done // self.every_frames
+        if step == self._last_step and done != total:
+            return
+        self._last_step = step
+        rate = done / max(time.perf_counter() - self._t0, 1e-9)
+        where = f"{done * 100 // total} % ({done}/{total} frames)" if total else plural(done, "frame")
+        sys.stderr.write(f"{PROG}: {where}, {rate:.2f} frames/s\n")
+        sys.stderr.flush()
 
     def __call__(self, done: int, total: int | None) -> None:
         if not self.enabled:
+            return
+        if not self.tty:
+            self._line(done, total)
             return
         if self.bar is None:
             from tqdm import tqdm

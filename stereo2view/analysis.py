@@ -41,6 +41,7 @@ from threading import Event
 import cv2
 import numpy as np
 
+from ._text import plural
 from .disparity.autorange import (
     StereoEvidence,
     coarse_dense_disparities,
@@ -321,7 +322,7 @@ def analyze(
     match_stats: list[tuple[int, int]] = []
     for pair in pairs:
         if stop is not None and stop.is_set():
-            raise Cancelled(f"interrupted after {decoded} frame(s)")
+            raise Cancelled(f"interrupted after {plural(decoded, 'frame')}")
         is_cut, dist = cuts.update(pair.left)
         distances.append((pair.index, round(dist, 4)))
         if is_cut or not shots:
@@ -465,7 +466,7 @@ def plot_report(report: AnalysisReport, width: int = 1200) -> np.ndarray:
     edges, counts = report.histogram
     draw_text(
         c,
-        f"{report.input}: {report.frames_decoded} frames, {len(report.shots)} shot(s), "
+        f"{report.input}: {plural(report.frames_decoded, 'frame')}, {plural(len(report.shots), 'shot')}, "
         f"{report.frames_sampled} sampled; suggested range {rng[0]:g}..{rng[1]:g} px, comfort positions "
         f"{report.overall.comfort_positions[0]:g} {report.overall.comfort_positions[1]:g}"
         if rng

@@ -28,6 +28,8 @@ import OpenImageIO as oiio
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io._atomic import atomic_target
 
+from .._text import plural
+
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -254,7 +256,7 @@ def _pair_up(lefts: dict[str, Path], rights: dict[str, Path], where: Path) -> Fr
     if unpaired:
         eye = "left" if unpaired[0] in lefts.values() else "right"
         raise InputError(
-            f"{where}: {len(unpaired)} frame(s) without a matching eye, first: {unpaired[0].name} "
+            f"{where}: {plural(len(unpaired), 'frame')} without a matching eye, first: {unpaired[0].name} "
             f"({eye} view has no {'right' if eye == 'left' else 'left'} counterpart)"
         )
     keys = sorted(lefts, key=natural_key)
@@ -323,7 +325,10 @@ def find_frames(folder: str | os.PathLike[str]) -> FrameSet:
         if lefts or rights:
             if others:
                 log.warning(
-                    "%s: ignoring %d image(s) without an eye tag, e.g. %s", root, len(others), others[0].name
+                    "%s: ignoring %s without an eye tag, e.g. %s",
+                    root,
+                    plural(len(others), "image"),
+                    others[0].name,
                 )
             return _pair_up(lefts, rights, root)
     return FrameSet("packed", list(files), [f.stem for f in files], root)

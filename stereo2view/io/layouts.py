@@ -372,7 +372,7 @@ def detect_layout_source(
         found, source = layout_from_metadata(metadata), "stream metadata"
     if found is None:
         found, source = (layout_from_aspect(width, height), False), "aspect ratio"
-        log.info(
+        log.debug(  # the run's plan line says it once
             "%s: no layout tag or metadata; guessing %s from the %dx%d aspect ratio",
             p.name,
             found[0].value,

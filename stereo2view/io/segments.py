@@ -33,6 +33,8 @@ from stereo2view.io.mux import join_segments
 from stereo2view.io.source import SourceInfo
 from stereo2view.io.video import VideoWriter
 
+from .._text import plural
+
 log = logging.getLogger(__name__)
 
 __all__ = ["SegmentedVideo", "FrameFolderState", "parts_dir"]
@@ -114,7 +116,7 @@ class SegmentedVideo:
                     )
             for stale in self.dir.glob(".*.part*"):  # left by a killed writer
                 discard(stale)
-            log.info("%s: resuming, %d complete segment(s) kept", self.path.name, len(self.segments))
+            log.info("%s: resuming, %s kept", self.path.name, plural(len(self.segments), "complete segment"))
         else:
             if self.dir.exists():
                 shutil.rmtree(self.dir, ignore_errors=True)
@@ -190,7 +192,13 @@ class SegmentedVideo:
         files = [self.dir / self.segments[k]["file"] for k in ks]
         n = join_segments(files, self.path, self.fps, self.info.audio_source, self.info.audio_start)
         shutil.rmtree(self.dir, ignore_errors=True)
-        log.info("wrote %s: %d frames at %s fps from %d segment(s)", self.path, n, self.fps, len(files))
+        log.info(
+            "wrote %s: %s at %s fps from %s",
+            self.path,
+            plural(n, "frame"),
+            self.fps,
+            plural(len(files), "segment"),
+        )
 
 
 class FrameFolderState:

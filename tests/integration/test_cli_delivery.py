@@ -199,3 +199,17 @@ def test_a_2d_video_guessed_as_half_sbs_stops_with_a_clear_message(cli, mono_vid
 def test_analyze_warns_about_a_2d_video(cli, mono_video, tmp_path):
     r = cli("analyze", mono_video, "-o", tmp_path)
     assert "warning" in r.stderr and "do not look like a stereo pair" in r.stderr
+
+
+def test_verbose_log_reads_once_with_progress_lines_when_not_a_terminal(cli, media, tmp_path):
+    r = cli(media["rl_video"], *RANGE, "--positions", "0.25", "0.75", "-v", "-o", tmp_path / "o.mp4")
+    assert r.rc == 0, r.stderr
+    lines = r.stderr.splitlines()
+    assert "\r" not in r.stderr and "|" not in r.stderr  # no redrawn bar in a log
+    progress = [ln for ln in lines if " % (" in ln]
+    assert progress[-1].startswith("stereo2view: 100 % (8/8 frames)")
+    others = [ln for ln in lines if ln not in progress]
+    assert len(others) == len(set(others)), r.stderr  # no line twice
+    assert "frame(s)" not in r.stderr and "frames frame" not in r.stderr
+    (plan,) = [ln for ln in lines if "per eye" in ln]
+    assert "sbs guessed from the aspect ratio, left eye first" in plan and "8 frames" in plan
