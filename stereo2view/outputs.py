@@ -158,6 +158,7 @@ class Stream:
     compose: Compose
     label: str
     codec: str | None = None  # video encoder; None = the container's default
+    stereo: str | None = None  # packed stereo layout (sbs/hsbs/tab/htab): tagged in the file
 
     def frame_size(self, info: SourceInfo, n_views: int) -> tuple[int, int]:
         """Output frame ``(width, height)``, from a blank composition."""
@@ -357,6 +358,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
     qspec = _display_quilt(cfg, info, len(cfg.views.positions)) if pack == "quilt" else None
     render_size = qspec.render_size if qspec is not None else None
     kind, ext, dtype = _file_kind(cfg, info, pack, image_ext)
+    stereo = pack if pack in STEREO_PACKS else None
     exports = cfg.output.export
     out = cfg.output.path
     beside_input = Path(cfg.input.paths[0]).absolute().parent
@@ -364,7 +366,9 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         wanted = VIDEO_EXTENSIONS if kind == "video" else image_extensions()
         if len(specs) != 1 or kind == "sequence" or out.suffix.lower() not in wanted:
             raise _wrong_file_name(out, len(specs), kind)
-        streams = [Stream(out, kind, specs[0][1], specs[0][2], _codec_for(kind, render_size, specs[0][1]))]
+        streams = [
+            Stream(out, kind, specs[0][1], specs[0][2], _codec_for(kind, render_size, specs[0][1]), stereo)
+        ]
         folder, exr_name = out.parent, out.stem
         preview_dir = out.parent / f"{out.stem}_preview"  # a folder of its own beside the file
     else:
@@ -381,6 +385,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
                 c,
                 label,
                 _codec_for(kind, render_size, c),
+                stereo,
             )
             for suffix, c, label in specs
         ]

@@ -86,6 +86,7 @@ class VideoSink(_Base):
             fingerprint,
             cfg.resume.resume,
             codec=stream.codec,
+            stereo=stream.stereo,
         )
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -22,7 +22,15 @@ from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MUXERS", "muxer_for", "AudioCopier", "join_segments", "ffmpeg_message"]
+__all__ = ["MUXERS", "STEREO_MODES", "muxer_for", "AudioCopier", "join_segments", "ffmpeg_message"]
+
+#: Packed stereo outputs: ``(Matroska stereo_mode tag, H.264 frame_packing_arrangement_type)``.
+STEREO_MODES = {
+    "sbs": ("left_right", 3),
+    "hsbs": ("left_right", 3),
+    "tab": ("top_bottom", 4),
+    "htab": ("top_bottom", 4),
+}
 
 
 def ffmpeg_message(e: BaseException) -> str:
@@ -89,10 +97,13 @@ def join_segments(
     fps: Fraction,
     audio_source: Path | None = None,
     audio_start: float = 0.0,
+    stereo: str | None = None,
 ) -> int:
     """Remux ``segments`` (same codec and size, each starting at time 0) one after the other into
     ``path`` by packet copy, timestamps shifted by the frames before; copy the audio of
-    ``audio_source`` from ``audio_start`` s, cut at the joined video's end. Returns the frame count.
+    ``audio_source`` from ``audio_start`` s, cut at the joined video's end. ``stereo``: a packed
+    stereo layout (``sbs``...) tagged as the Matroska ``stereo_mode`` of an mkv (stream copy keeps
+    the codec's colour tags, sample aspect ratio and H.264 frame-packing SEI). Returns the frame count.
     Atomic: a temporary file renamed onto ``path``. Raises ``OutputError``."""
     path = Path(path)
     fmt = muxer_for(path)
@@ -104,6 +115,8 @@ def join_segments(
     try:
         with av.open(str(segments[0])) as first:
             ost = out.add_stream_from_template(first.streams.video[0])
+        if stereo in STEREO_MODES and fmt == "matroska":
+            ost.metadata["stereo_mode"] = STEREO_MODES[stereo][0]
         if audio_source is not None:
             audio = AudioCopier(Path(audio_source), out, fmt, audio_start)
         offset = 0  # frames before the current segment

@@ -91,9 +91,11 @@ class SegmentedVideo:
         fingerprint: str,
         resume: bool,
         codec: str | None = None,
+        stereo: str | None = None,
     ) -> None:
         self.path, self.info, self.size, self.n = Path(path), info, frame_size, segment_frames
         self.codec = codec  # None: the container's default (see VideoWriter)
+        self.stereo = stereo  # packed stereo output (sbs/hsbs/tab/htab): tagged as such
         self.fps = info.output_fps or Fraction(24)
         self.dir = parts_dir(self.path)
         self.fingerprint = fingerprint
@@ -152,7 +154,13 @@ class SegmentedVideo:
             self._close_segment()
             self._k, self._first = k, p
             self._writer = VideoWriter(
-                self.dir / f"seg_{k:05d}{self.path.suffix}", self.fps, *self.size, codec=self.codec
+                self.dir / f"seg_{k:05d}{self.path.suffix}",
+                self.fps,
+                *self.size,
+                codec=self.codec,
+                stereo=self.stereo,
+                color=self.info.color_tags,
+                sample_aspect=self.info.sample_aspect,
             )
         assert self._writer is not None
         self._writer.write(img)
@@ -190,7 +198,9 @@ class SegmentedVideo:
         if ks != list(range(len(ks))):
             raise OutputError(f"{self.path}: segments {ks} are not contiguous; rerun with --resume")
         files = [self.dir / self.segments[k]["file"] for k in ks]
-        n = join_segments(files, self.path, self.fps, self.info.audio_source, self.info.audio_start)
+        n = join_segments(
+            files, self.path, self.fps, self.info.audio_source, self.info.audio_start, stereo=self.stereo
+        )
         shutil.rmtree(self.dir, ignore_errors=True)
         log.info(
             "wrote %s: %s at %s fps from %s",

@@ -57,6 +57,8 @@ class SourceInfo:
       left (or packed) file of each selected frame, else ``None``.
     * ``layout_source``: where the layout came from (``"filename tag"``, ``"stream metadata"``,
       ``"aspect ratio"`` (a guess), ``"--layout"``, ...; ``""`` for separate eyes).
+    * ``color_tags``: the video's colour description (:func:`stereo2view.io.video.color_tags`),
+      ``sample_aspect``: its sample aspect ratio when not square; kept by video outputs.
     * ``width``/``height``: aliases of ``eye_width``/``eye_height``.
     """
 
@@ -77,6 +79,8 @@ class SourceInfo:
     paths: list[Path] = field(default_factory=list)
     frame_paths: list[Path] | None = None
     layout_source: str = ""
+    color_tags: dict[str, int] = field(default_factory=dict)
+    sample_aspect: Fraction | None = None
 
     @property
     def width(self) -> int:
@@ -284,6 +288,8 @@ def _open_video(
         step=step,
         paths=[path],
         layout_source=lay_source,
+        color_tags=reader.color_tags,
+        sample_aspect=reader.sample_aspect,
     )
     log.debug(
         "%s: %s video %dx%d, eyes %dx%d, %s fps",
@@ -347,6 +353,8 @@ def _open_two_videos(
         start=start,
         step=step,
         paths=[lpath, rpath],
+        color_tags=lr.color_tags,
+        sample_aspect=lr.sample_aspect,
     )
 
     def iterate() -> Iterator[StereoPair]:

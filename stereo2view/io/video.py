@@ -26,7 +26,7 @@ import numpy as np
 
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
-from stereo2view.io.mux import AudioCopier, ffmpeg_message, muxer_for
+from stereo2view.io.mux import STEREO_MODES, AudioCopier, ffmpeg_message, muxer_for
 
 log = logging.getLogger(__name__)
 
@@ -159,6 +159,9 @@ class VideoReader:
             self.metadata.update({str(k).lower(): str(v) for k, v in stream.metadata.items()})
             first = self._first_frame(container, stream)
             self.metadata.update(_stereo3d_from_side_data(first))
+            self.color_tags = color_tags(cc, first)
+            sar = cc.sample_aspect_ratio
+            self.sample_aspect = Fraction(sar) if sar and Fraction(sar) != 1 else None
             bits = max((c.bits for c in first.format.components), default=8)
             self.pix_fmt = first.format.name
         finally:
@@ -201,7 +204,8 @@ class VideoReader:
         raise InputError(f"{self.path}: no decodable video frames")
 
     def _to_rgb(self, frame: av.VideoFrame) -> np.ndarray:
-        arr = frame.to_ndarray(format=self._rgb_format)  # (H, W, 3) uint8 or uint16
+        # (H, W, 3) uint8 or uint16; the frame's matrix and range (full-range sources too)
+        arr = frame.reformat(format=self._rgb_format, src_color_range=frame.color_range or None).to_ndarray()
         scale = np.float32(1.0 / (65535.0 if arr.dtype == np.uint16 else 255.0))
         return arr.astype(np.float32) * scale
 
@@ -261,6 +265,23 @@ def _encoder_available(name: str) -> bool:
     return True
 
 
+_UNSPECIFIED = {"color_primaries": 2, "color_trc": 2, "colorspace": 2, "color_range": 0}
+
+
+def color_tags(cc: av.codec.context.CodecContext, frame: av.VideoFrame | None = None) -> dict[str, int]:
+    """The colour description of a video stream (FFmpeg's AVCOL_* values), unspecified ones
+    left out: ``color_primaries``, ``color_trc`` (transfer), ``colorspace`` (matrix),
+    ``color_range`` (1 = limited, 2 = full). The first ``frame`` fills what the stream lacks."""
+    out = {}
+    for key, unspecified in _UNSPECIFIED.items():
+        value = int(getattr(cc, key, unspecified) or unspecified)
+        if value == unspecified and frame is not None:
+            value = int(getattr(frame, key, unspecified) or unspecified)
+        if value != unspecified:
+            out[key] = value
+    return out
+
+
 class VideoWriter:
     """Encode ``(H, W, 3)`` float32 RGB frames in ``[0, 1]`` to a video file; a context manager.
 
@@ -298,9 +319,14 @@ class VideoWriter:
         audio_start: float = 0.0,
         preset: str = "medium",
         metadata: dict[str, str] | None = None,
+        stereo: str | None = None,
+        color: dict[str, int] | None = None,
+        sample_aspect: Fraction | None = None,
     ) -> None:
         self.path = Path(path)
         self._format = muxer_for(self.path)
+        self.stereo, self.color, self.sample_aspect = stereo, dict(color or {}), sample_aspect
+        self._pix_fmt = pix_fmt
         if width < 1 or height < 1:
             raise OutputError(f"invalid video size {width}x{height}")
         try:
@@ -368,6 +394,20 @@ class VideoWriter:
         stream.pix_fmt = pix_fmt  # type: ignore[union-attr]
         if name in ("libx264", "libx265"):
             stream.options = {"crf": str(crf), "preset": preset}
+        if name == "libx264" and self.stereo in STEREO_MODES:
+            # H.264 frame-packing SEI (3 = side by side, 4 = top-bottom): travels in the
+            # bitstream, so the mp4 (which has no frame-packing tag of its own) carries it too.
+            stream.options = {
+                **stream.options,
+                "x264-params": f"frame-packing={STEREO_MODES[self.stereo][1]}",
+            }
+        if self.stereo in STEREO_MODES and self._format == "matroska":
+            stream.metadata["stereo_mode"] = STEREO_MODES[self.stereo][0]  # the StereoMode element
+        cc = stream.codec_context
+        for key, value in self.color.items():  # the input's colour description, as tags
+            setattr(cc, key, value)
+        if self.sample_aspect is not None:
+            cc.sample_aspect_ratio = self.sample_aspect  # type: ignore[union-attr]
         elif name == "mpeg4":
             stream.codec_context.qscale = 3  # type: ignore[assignment]
             stream.options = {"qscale": "3"}
@@ -396,6 +436,12 @@ class VideoWriter:
             frame = av.VideoFrame.from_ndarray((clipped * 65535.0 + 0.5).astype(np.uint16), format="rgb48le")
         else:
             frame = av.VideoFrame.from_ndarray((clipped * 255.0 + 0.5).astype(np.uint8), format="rgb24")
+        if self.color:  # convert with the matrix and range the stream is tagged with
+            frame = frame.reformat(
+                format=self._pix_fmt,
+                dst_colorspace=self.color.get("colorspace"),
+                dst_color_range=self.color.get("color_range"),
+            )
         frame.pts = self.frames_written
         frame.time_base = Fraction(1) / self.fps
         try:

@@ -213,3 +213,49 @@ def test_verbose_log_reads_once_with_progress_lines_when_not_a_terminal(cli, med
     assert "frame(s)" not in r.stderr and "frames frame" not in r.stderr
     (plan,) = [ln for ln in lines if "per eye" in ln]
     assert "sbs guessed from the aspect ratio, left eye first" in plan and "8 frames" in plan
+
+
+@pytest.fixture(scope="module")
+def tagged_mkv(tmp_path_factory) -> Path:
+    """A SBS mkv tagged stereo_mode=left_right, BT.709 limited range, sample aspect 8:9."""
+    from integration_media import scene, to_u8
+
+    from stereo2view.io.layouts import pack_pair
+
+    path = tmp_path_factory.mktemp("tagged") / "tagged.mkv"
+    with av.open(str(path), "w") as c:
+        st = c.add_stream("libx264", rate=24)
+        st.width, st.height, st.pix_fmt = 192, 64, "yuv420p"
+        st.metadata["stereo_mode"] = "left_right"
+        cc = st.codec_context
+        cc.color_primaries, cc.color_trc, cc.colorspace, cc.color_range = 1, 1, 1, 1
+        cc.sample_aspect_ratio = Fraction(8, 9)
+        for i in range(4):
+            f = av.VideoFrame.from_ndarray(to_u8(pack_pair(*scene(i)[:2], "sbs")), format="rgb24")
+            f = f.reformat(format="yuv420p", dst_colorspace=1, dst_color_range=1)
+            f.pts = i
+            for p in st.encode(f):
+                c.mux(p)
+        for p in st.encode():
+            c.mux(p)
+    return path
+
+
+@pytest.mark.parametrize("pack,ext", [("sbs", ".mkv"), ("tab", ".mkv"), ("hsbs", ".mp4")])
+def test_packed_stereo_outputs_carry_stereo_colour_and_aspect_tags(cli, tagged_mkv, tmp_path, pack, ext):
+    from stereo2view.io.video import VideoReader
+
+    src = VideoReader(tagged_mkv)
+    assert src.metadata["stereo_mode"] == "left_right"
+    out = tmp_path / f"o{ext}"
+    r = cli(tagged_mkv, *RANGE, "--positions", "0.25", "0.75", "--pack", pack, "-o", out, "-q")
+    assert r.rc == 0, r.stderr
+    with av.open(str(out)) as c:
+        st = c.streams.video[0]
+        cc = st.codec_context
+        assert (cc.color_primaries, cc.color_trc, cc.colorspace, cc.color_range) == (1, 1, 1, 1)
+        assert Fraction(cc.sample_aspect_ratio) == Fraction(8, 9)
+        if ext == ".mkv":
+            assert st.metadata.get("stereo_mode") == ("left_right" if pack == "sbs" else "top_bottom")
+    meta = VideoReader(out).metadata  # H.264 frame-packing SEI, in mp4 and mkv alike
+    assert meta.get("stereo3d_type") == ("side_by_side" if "sbs" in pack else "top_bottom"), meta
