@@ -102,6 +102,11 @@ def format_report(rep: dict) -> str:
             f"  comfort --positions {s['comfort_positions'][0]:g} {s['comfort_positions'][1]:g} "
             f"(scale {s['scale']:g})",
         ]
+        if s.get("convergence") is not None:
+            lines.append(
+                f"  converged: --convergence {s['convergence']:g} --max-parallax {s['max_parallax']:g}% "
+                "(nearest large object at the screen, depth within the budget)"
+            )
     return "\n".join(lines)
 
 

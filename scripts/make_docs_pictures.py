@@ -240,6 +240,31 @@ def extrapolation_section(g: Gallery, scene: Path, view: int = 0, crop=(200, 0, 
     g.text(EXTRAP_TABLE)
 
 
+def convergence_picture(g: Gallery, left: Path, right: Path, tmp: Path) -> None:
+    """Before/after ``--convergence auto --max-parallax 2%`` on a parallel-camera pair, as
+    red-cyan anaglyphs (what ``stereo2view L R --positions 0 1 --pack anaglyph ...`` writes)."""
+    from stereo2view.config import build_config
+    from stereo2view.pipeline import run
+
+    outs = []
+    for name, extra in (("before", {}), ("after", {"convergence": "auto", "max_parallax": "2%"})):
+        explicit = {"range": (0, 280), "positions": (0, 1), "pack": "anaglyph", **extra}
+        out = tmp / f"conv_{name}.png"
+        run(build_config([left, right], explicit, output=out))
+        outs.append(read_image(out)[0])
+    h, w = outs[0].shape[:2]
+    small = [cv2.resize(o, (w // 2, h // 2), interpolation=cv2.INTER_AREA) for o in outs]
+    gap = np.ones((h // 2, 8, 3), np.float32)
+    pic = np.concatenate([small[0], gap, small[1]], axis=1)
+    g.save(
+        "motorcycle_convergence",
+        (np.clip(pic, 0, 1) * 255 + 0.5).astype(np.uint8),
+        "parallel cameras (all d >= 0, everything in front of the screen), red-cyan: left as "
+        "shot, right with `--convergence auto --max-parallax 2%` (the motorcycle, the nearest "
+        "large object, at the screen plane; the depth budget narrowed to 2 % of the width)",
+    )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "images")
@@ -294,6 +319,10 @@ def main(argv=None) -> int:
                 midd = dev / "middlebury2006_third" / "Midd1"
                 if (midd / "view0.png").is_file():
                     extrapolation_section(g, midd)
+            moto = dev / "skimage_motorcycle"
+            if (moto / "motorcycle_left.png").is_file():
+                g.text("## Convergence and depth budget (Middlebury motorcycle, parallel cameras)\n")
+                convergence_picture(g, moto / "motorcycle_left.png", moto / "motorcycle_right.png", tmp)
             jps = dev / "sbs3d" / "demo_robot.jps"
             if jps.is_file():
                 g.text(

@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 
 from ._text import plural
+from .convergence import auto_convergence
 from .disparity.autorange import (
     StereoEvidence,
     coarse_dense_disparities,
@@ -120,6 +121,8 @@ class ShotStats:
     front_pct: float = 0.0
     scale: float = 1.0
     comfort_positions: tuple[float, float] = (0.0, 1.0)
+    convergence: float | None = None  # --convergence auto's choice: the nearest large object
+    max_parallax: float = 2.0  # suggested --max-parallax, % of width
 
 
 @dataclass
@@ -168,6 +171,8 @@ class AnalysisReport:
                 "budget_pct_of_width": {"behind": o.max_behind, "front": o.max_front},
                 "positions": "(0.5 - s/2, 0.5 + s/2), s = min(1, behind*W/|p1|, front*W/p99), floor 0.01",
                 "suggested_range": "p0.5..p99.5 of the pooled values, +-(15 % of span + 8 px), outward",
+                "convergence": "nearest histogram peak holding >= 10 % of the values (--convergence auto)",
+                "max_parallax": "the smaller of the behind/front budgets, % of width",
             },
         }
 
@@ -280,6 +285,8 @@ def _finish_shot(shot: ShotStats, values: list[np.ndarray], width: int, o: Analy
         lo, hi = np.percentile(v, (0.5, 99.5))
         r = range_with_margin(float(lo), float(hi), width)
         shot.suggested_range = (r.dmin, r.dmax)
+        shot.convergence = auto_convergence(v)
+    shot.max_parallax = min(o.max_behind, o.max_front)
     behind, front, scale, positions = _comfort(shot.disparity_px, width, o)
     shot.behind_pct, shot.front_pct, shot.scale, shot.comfort_positions = behind, front, scale, positions
 

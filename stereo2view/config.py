@@ -337,6 +337,25 @@ class ViewsConfig(_Checked):
         default_text=f"{DEFAULT_VIEWS} evenly spaced views",
     )
 
+    convergence: float | str | None = setting(
+        None,
+        kind="px_or_auto",
+        metavar="PX|auto",
+        help="horizontal image translation: the disparity d (px) put at the screen plane (views "
+        "shifted apart by (p - 0.5) * PX, so the pair's parallax becomes d - PX); 'auto': the "
+        "nearest large object (the histogram peak of largest d holding >= 10 %% of the sampled "
+        "disparities) goes to the screen",
+        default_text="none: the input's own convergence",
+    )
+    max_parallax: float | None = setting(
+        None,
+        kind="percent",
+        metavar="N%",
+        help="depth budget: the positions are narrowed about their centre until p1 and p99 of the "
+        "sampled on-screen parallax stay within N %% of the width (e.g. 2%%); never widened",
+        default_text="no limit",
+    )
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "positions", tuple(float(p) for p in self.positions))
         if not all(math.isfinite(p) for p in self.positions):
@@ -775,7 +794,7 @@ def config_from_settings(
     return PipelineConfig(
         input=_stage(InputConfig, s, paths=tuple(inputs)),
         disparity=_stage(DisparityConfig, s, range=drange),
-        views=ViewsConfig(positions),
+        views=_stage(ViewsConfig, s, positions=positions),
         camera=_stage(CameraConfig, s),
         output=_stage(
             OutputConfig,

@@ -25,8 +25,12 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from threading import Event
 
+import numpy as np
+
 from ._text import plural
+from .analysis import frame_disparities
 from .config import PipelineConfig
+from .convergence import auto_convergence, budget_positions, shift_view, view_shift
 from .disparity.autorange import estimate_range, sample_selection, stereo_evidence
 from .disparity.base import DisparityBackend, backend_accepts, create_backend
 from .displays import resize_for_views
@@ -117,6 +121,39 @@ def check_stereo(info: SourceInfo, samples: list[StereoPair]) -> None:
         )
 
 
+def depth_controls(
+    cfg: PipelineConfig, info: SourceInfo, positions: tuple[float, ...], samples: list[StereoPair]
+) -> tuple[tuple[float, ...], float]:
+    """``(positions, convergence px)`` after ``--convergence`` and ``--max-parallax``
+    (:mod:`stereo2view.convergence`), from the disparities of ``samples`` where needed."""
+    v = cfg.views
+    if v.convergence is None and v.max_parallax is None:
+        return positions, 0.0
+    values = np.zeros(0, np.float32)
+    if v.convergence == "auto" or v.max_parallax is not None:
+        values = np.concatenate([frame_disparities(p) for p in samples]) if samples else values
+    if v.convergence == "auto":
+        if values.size == 0:
+            raise InputError("--convergence auto: no disparities found on the sampled frames; give PX")
+        convergence = auto_convergence(values)
+        how = "auto: the nearest large object"
+    else:
+        convergence, how = float(v.convergence or 0.0), "given"
+    scale = 1.0
+    if v.max_parallax is not None:
+        positions, scale = budget_positions(positions, values, info.eye_width, convergence, v.max_parallax)
+    log.info(
+        "convergence %g px (%s)%s",
+        convergence,
+        how,
+        f"; max parallax {v.max_parallax:g} %: positions {' '.join(f'{p:g}' for p in positions)} "
+        f"(depth scaled by {scale:g})"
+        if v.max_parallax is not None
+        else "",
+    )
+    return positions, convergence
+
+
 def _layout_text(info: SourceInfo) -> str:
     """``, hsbs (aspect ratio guess), left eye first`` for the plan's log line."""
     first = "right eye first" if info.swap_eyes else "left eye first"
@@ -200,11 +237,20 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
         # Every output is decided (and checked writable) before any frame is read for the range.
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
         guessed = info.layout_source == "aspect ratio"
-        samples = _sample_pairs(cfg, info) if guessed or cfg.disparity.range is None else None
+        v = cfg.views
+        shaping = bool(plan.streams) and (v.convergence == "auto" or v.max_parallax is not None)
+        need = guessed or cfg.disparity.range is None or shaping
+        samples = _sample_pairs(cfg, info) if need else None
         if samples is not None:
             check_stereo(info, samples)
         drange = search_range(cfg, info, samples)
         positions = cfg.views.positions if plan.streams else ()
+        convergence = 0.0
+        if plan.streams:
+            positions, convergence = depth_controls(cfg, info, positions, samples or [])
+            cfg = dataclasses.replace(
+                cfg, views=dataclasses.replace(cfg.views, positions=positions, convergence=convergence)
+            )
         tfilter = TemporalFilter(cfg.temporal) if cfg.temporal.active_for(info.kind) else None
         _log_plan(cfg, info, plan, drange, tfilter)
         # sinks: the resume guard hashes the resolved settings, so "--range auto" and the range
@@ -220,6 +266,7 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
             log.info("resuming at frame %d of the selection (%d complete before it)", start, kept)
         # loop
         loop = _Loop(cfg, backend, drange, positions, tfilter, sinks, seconds, plan.render_size)
+        loop.convergence = convergence * (plan.render_size[0] / info.eye_width if plan.render_size else 1.0)
         done = loop.run(_pairs_from(source, cfg, start, total, stack), start, total, progress, stop)
         t = time.perf_counter()
     seconds["encode"] += time.perf_counter() - t  # closing the videos flushes the encoders
@@ -238,6 +285,7 @@ class _Loop:
         self.cfg, self.backend, self.drange, self.positions = cfg, backend, drange, positions
         self.tfilter, self.sinks, self.seconds = tfilter, sinks, seconds
         self.render_size = render_size  # display quilts: views synthesized at their tile size
+        self.convergence = 0.0  # px at the views' size: zero-parallax disparity (HIT)
 
     def run(
         self,
@@ -306,6 +354,8 @@ class _Loop:
             (pair, disp) if self.render_size is None else resize_for_views(pair, disp, self.render_size)
         )
         views = synthesize_views(vpair, vdisp, self.positions, self.cfg.synthesis) if self.positions else []
+        if self.convergence:
+            views = [shift_view(w, view_shift(w.position, self.convergence)) for w in views]
         self.seconds["synthesis"] += time.perf_counter() - t2
         frame = Frame(pair, disp, views)
         for sink in self.sinks:

@@ -40,6 +40,8 @@ KINDS = {
     "names": "a comma-separated list or a list of names",
     "grid": "COLSxROWS",
     "range": "MIN MAX or 'auto'",
+    "px_or_auto": "a number of px or 'auto'",
+    "percent": "a percentage such as 2% (or 2)",
     "options": "a table of KEY = VALUE (CLI: KEY=VALUE)",
 }
 
@@ -132,6 +134,8 @@ def _text(kind: str, value: Any) -> str:
         return ",".join(value)
     if kind == "grid":
         return f"{value[0]}x{value[1]}"
+    if kind == "percent":
+        return f"{value:g}%"
     if kind in ("floats", "range") and isinstance(value, tuple):
         return " ".join(f"{v:g}" for v in value)
     if isinstance(value, float):
@@ -299,6 +303,26 @@ def _range(v: Any) -> tuple[float, float] | str:
     return vals  # type: ignore[return-value]
 
 
+def _px_or_auto(v: Any) -> float | str:
+    """A number (px) or ``"auto"``."""
+    if isinstance(v, str) and v.strip().lower() == "auto":
+        return "auto"
+    out = _float(v)
+    if not math.isfinite(out):
+        raise ValueError(f"expected a finite number or 'auto', got {v!r}")
+    return out
+
+
+def _percent(v: Any) -> float:
+    """``2%``, ``"2"`` or ``2`` -> ``2.0`` (percent)."""
+    if isinstance(v, str):
+        v = v.strip().removesuffix("%").strip()
+    out = _float(v)
+    if not math.isfinite(out) or out <= 0:
+        raise ValueError(f"expected a percentage above 0, got {v!r}")
+    return out
+
+
 def _scalar(text: str) -> Any:
     """A CLI ``VALUE`` as TOML would read it (``7``, ``0.5``, ``true``, ``"x"``), else the text."""
     try:
@@ -332,5 +356,7 @@ _PARSERS: dict[str, Callable[[Any], Any]] = {
     "names": _names,
     "grid": _grid,
     "range": _range,
+    "px_or_auto": _px_or_auto,
+    "percent": _percent,
     "options": _options,
 }

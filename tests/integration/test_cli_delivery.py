@@ -259,3 +259,26 @@ def test_packed_stereo_outputs_carry_stereo_colour_and_aspect_tags(cli, tagged_m
             assert st.metadata.get("stereo_mode") == ("left_right" if pack == "sbs" else "top_bottom")
     meta = VideoReader(out).metadata  # H.264 frame-packing SEI, in mp4 and mkv alike
     assert meta.get("stereo3d_type") == ("side_by_side" if "sbs" in pack else "top_bottom"), meta
+
+
+def test_convergence_shifts_the_views_and_max_parallax_narrows_them(cli, media, tmp_path):
+    from integration_media import W
+
+    from stereo2view.io.frames import read_image
+
+    base = [media["pair_left"], media["pair_right"], *RANGE, "--positions", "0", "1", "--pack", "sbs"]
+    r = cli(*base, "-o", tmp_path / "plain.png", "-q")
+    assert r.rc == 0, r.stderr
+    r = cli(*base, "--convergence", "8", "-o", tmp_path / "hit.png", "-q")
+    assert r.rc == 0, r.stderr
+    plain, hit = read_image(tmp_path / "plain.png")[0], read_image(tmp_path / "hit.png")[0]
+    # the left view moves 4 px left, the right view 4 px right: d - 8 on screen
+    assert abs(hit[:, 0 : W - 4] - plain[:, 4:W]).mean() < 0.02
+    assert abs(hit[:, W + 4 :] - plain[:, W : 2 * W - 4]).mean() < 0.02
+    assert hit[:, W - 4 : W].max() == 0  # the columns shifted in are black
+    r = cli(*base, "--convergence", "auto", "--max-parallax", "2%", "-v", "-o", tmp_path / "auto.png")
+    assert r.rc == 0, r.stderr
+    (line,) = [ln for ln in r.stderr.splitlines() if ln.startswith("stereo2view: convergence")]
+    assert "auto: the nearest large object" in line and "max parallax 2 %" in line
+    r = cli("analyze", media["sbs_video"], "-o", tmp_path)
+    assert "--convergence" in r.stdout and "--max-parallax 2%" in r.stdout
