@@ -54,6 +54,7 @@ __all__ = [
     "OutputConfig",
     "TemporalConfig",
     "ResumeConfig",
+    "RuntimeConfig",
     "PipelineConfig",
     "Preset",
     "list_presets",
@@ -502,6 +503,25 @@ class ResumeConfig(_Checked):
 
 
 @dataclass(frozen=True)
+class RuntimeConfig(_Checked):
+    """How the run uses the machine: ``threads`` per thread pool (torch, OpenCV, numba; see
+    :mod:`stereo2view.threads`); ``None`` = the cores this process may use."""
+
+    TABLE: ClassVar[str] = "runtime"
+    TITLE: ClassVar[str] = "runtime"
+
+    threads: int | None = setting(
+        None,
+        kind="int",
+        minimum=1,
+        metavar="N",
+        help="threads per pool (torch, OpenCV, numba: the stages run one after another); beside "
+        "another busy process give fewer, e.g. 1",
+        default_text="the machine's cores",
+    )
+
+
+@dataclass(frozen=True)
 class CameraConfig(_Checked):
     """Camera for ``depth`` export: ``Z = focal_px * baseline / (d - disparity_at_infinity)``."""
 
@@ -536,12 +556,21 @@ _STAGES: tuple[type, ...] = (
     OutputConfig,
     ResumeConfig,
     CameraConfig,
+    RuntimeConfig,
 )
 
 #: Every setting by flat key, in CLI/--help order: generated from the stage configs' fields
 #: (:func:`stereo2view.settings.setting`) plus the derived ``views``.
 SETTINGS: dict[str, Setting] = collect(
-    InputConfig, DisparityConfig, TemporalConfig, VIEWS, ViewsConfig, OutputConfig, ResumeConfig, CameraConfig
+    InputConfig,
+    DisparityConfig,
+    TemporalConfig,
+    VIEWS,
+    ViewsConfig,
+    OutputConfig,
+    ResumeConfig,
+    CameraConfig,
+    RuntimeConfig,
 )
 _FIELDS: dict[type, list[Setting]] = {
     cls: [s for s in SETTINGS.values() if s.owner is cls] for cls in _STAGES
@@ -581,6 +610,7 @@ class PipelineConfig:
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     resume: ResumeConfig = field(default_factory=ResumeConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
 
     def __post_init__(self) -> None:
         out, n = self.output, len(self.views.positions)
@@ -807,6 +837,7 @@ def config_from_settings(
         synthesis=synthesis_config(synthesis or {}),
         temporal=_stage(TemporalConfig, s),
         resume=_stage(ResumeConfig, s, resume=resume),
+        runtime=_stage(RuntimeConfig, s),
     )
 
 

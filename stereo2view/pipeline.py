@@ -41,6 +41,7 @@ from .sinks import open_sinks, settings_hash
 from .stages import OrderedWorker, prefetch
 from .synthesis.views import synthesize_views
 from .temporal import TemporalFilter
+from .threads import thread_limits
 from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
@@ -229,9 +230,9 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
     already written stay) and raises :class:`~stereo2view.errors.Cancelled`. Bad input and
     unwritable outputs raise :class:`~stereo2view.errors.S2VError` subclasses.
     """
-    backend = _backend(cfg)
+    backend = _backend(cfg)  # imports torch for the learned backends, before the pools are set
     seconds = dict.fromkeys(STAGES, 0.0)
-    with cfg.input.open() as source, contextlib.ExitStack() as stack:
+    with thread_limits(cfg.runtime.threads), cfg.input.open() as source, contextlib.ExitStack() as stack:
         # plan
         info = source.info
         # Every output is decided (and checked writable) before any frame is read for the range.

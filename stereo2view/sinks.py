@@ -39,6 +39,7 @@ def settings_hash(cfg: PipelineConfig, info: SourceInfo, extra: str = "") -> str
     settings are compared, not the flags that led to them."""
     d = dataclasses.asdict(cfg)
     d["resume"].pop("resume", None)
+    d.pop("runtime", None)  # threads do not change the outputs
     rng = cfg.disparity.range
     d["disparity"]["range"] = None if rng is None else [float(rng.dmin), float(rng.dmax)]
     for k in ("preview", "preview_every"):  # previews do not change the outputs

@@ -200,7 +200,7 @@ def test_backend_options_and_temporal_tables():
 
 def test_every_setting_has_a_flag_a_table_and_a_checked_default():
     tables = {s.table for s in SETTINGS.values()}
-    assert tables == {"input", "disparity", "temporal", "views", "output", "camera"}
+    assert tables == {"input", "disparity", "temporal", "views", "output", "camera", "runtime"}
     for key, s in SETTINGS.items():
         assert s.flag.startswith("--") and s.help_text()
         if s.default not in (None, ()) and s.kind not in ("options", "range"):
