@@ -180,6 +180,7 @@ class OutputPlan:
     image_dtype: np.dtype
     frame_names: tuple[str, ...] | None = None  # names of image-sequence frames (frame inputs)
     names: FrameNames | None = None  # per-frame file names (views, EXRs, previews)
+    grey: bool = False  # image outputs of a grey input: written with one channel
     preview_dir: Path | None = None  # --preview PNGs
     render_size: tuple[int, int] | None = None  # (w, h) views are synthesized at (display quilts)
 
@@ -412,6 +413,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
         pack=pack,
         streams=tuple(streams),
         names=names,
+        grey=info.grey and kind in ("image", "sequence") and pack != "anaglyph",
         exr_dir=folder if exports else None,
         exr_name=exr_name,
         image_ext=ext,

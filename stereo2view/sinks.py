@@ -139,7 +139,10 @@ class ImageSink(_Base):
 
     def write(self, p: int, frame: Frame) -> None:
         if not self.done(p):
-            write_image(self._path(p), self.stream.compose(frame.views), self.plan.image_dtype)
+            img = self.stream.compose(frame.views)
+            if self.plan.grey:  # a grey input stays grey: one channel
+                img = img.mean(axis=2, keepdims=True)
+            write_image(self._path(p), img, self.plan.image_dtype)
 
 
 class ExrSink(_Base):

@@ -102,6 +102,20 @@ def _to_rgb(pixels: np.ndarray, channel_names: tuple[str, ...]) -> np.ndarray:
     raise InputError(f"unsupported channel layout {channel_names}")
 
 
+def is_grey(path: str | os.PathLike[str]) -> bool:
+    """Whether an image file stores grey (one channel, grey + alpha, or a ``Y`` channel first
+    without RGB); reads the header only. Unreadable files: ``False``."""
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()
+        return False
+    try:
+        names = [n.split(".")[-1].upper() for n in inp.spec().channelnames]
+    finally:
+        inp.close()
+    return not all(k in names for k in "RGB") and (len(names) in (1, 2) or names[:1] == ["Y"])
+
+
 def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.dtype]:
     """Read an image file as ``(H, W, 3)`` float32 RGB; returns ``(image, source_dtype)``.
 

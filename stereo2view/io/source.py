@@ -23,7 +23,7 @@ from types import TracebackType
 import numpy as np
 
 from stereo2view.errors import InputError
-from stereo2view.io.frames import JPS_SUFFIX, FrameSet, find_frames, is_image_path, read_image
+from stereo2view.io.frames import JPS_SUFFIX, FrameSet, find_frames, is_grey, is_image_path, read_image
 from stereo2view.io.layouts import Layout, detect_layout_source, layout_from_tags, split_packed
 from stereo2view.io.video import VideoReader, is_video_path
 from stereo2view.types import StereoPair
@@ -59,6 +59,7 @@ class SourceInfo:
       ``"aspect ratio"`` (a guess), ``"--layout"``, ...; ``""`` for separate eyes).
     * ``color_tags``: the video's colour description (:func:`stereo2view.io.video.color_tags`),
       ``sample_aspect``: its sample aspect ratio when not square; kept by video outputs.
+    * ``grey``: the (first) image files store grey; image outputs then keep one channel.
     * ``width``/``height``: aliases of ``eye_width``/``eye_height``.
     """
 
@@ -81,6 +82,7 @@ class SourceInfo:
     layout_source: str = ""
     color_tags: dict[str, int] = field(default_factory=dict)
     sample_aspect: Fraction | None = None
+    grey: bool = False
 
     @property
     def width(self) -> int:
@@ -490,6 +492,7 @@ def _open_stills(
         paths=inputs,
         frame_paths=[Path(it) if packed else Path(it[0]) for it in items],
         layout_source=lay_source,
+        grey=all(is_grey(p) for p in ([items[0]] if packed else list(items[0]))),
     )
     log.debug(
         "%s: %s (%s), eyes %dx%d%s",

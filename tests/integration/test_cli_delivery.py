@@ -282,3 +282,22 @@ def test_convergence_shifts_the_views_and_max_parallax_narrows_them(cli, media, 
     assert "auto: the nearest large object" in line and "max parallax 2 %" in line
     r = cli("analyze", media["sbs_video"], "-o", tmp_path)
     assert "--convergence" in r.stdout and "--max-parallax 2%" in r.stdout
+
+
+def test_a_grey_pair_stays_one_channel(cli, media, tmp_path):
+    import numpy as np
+    import OpenImageIO as oiio
+
+    from stereo2view.io.frames import read_image, write_image
+
+    for eye in ("L", "R"):
+        img, _ = read_image(media[f"pair_{'left' if eye == 'L' else 'right'}"])
+        write_image(tmp_path / f"g_{eye}.png", img.mean(axis=2, keepdims=True), np.uint8)
+    r = cli(
+        tmp_path / "g_L.png", tmp_path / "g_R.png", *RANGE, "--positions", "0.5", "-o", tmp_path / "out", "-q"
+    )
+    assert r.rc == 0, r.stderr
+    (out,) = (tmp_path / "out").glob("*.png")
+    inp = oiio.ImageInput.open(str(out))
+    assert inp.spec().nchannels == 1
+    inp.close()
