@@ -43,7 +43,7 @@ defaults (no flags): range auto (feature matches on 5 frames plus a safety margi
   input as <stem>_s2v... (a folder <stem>_s2v/ when the run writes several files or EXRs). With
   --export and no view flags only the EXRs are written. Presets set the same settings in TOML
   tables named like the groups above ([input], [disparity] with [disparity.options], [temporal],
-  [views], [output], [camera]).
+  [views], [output], [camera], [runtime]).
 
 examples:
   {PROG} movie_SBS.mkv --range -100 100            5-view quilt video, audio copied
