@@ -92,7 +92,7 @@ def test_ctrl_c_stops_cleanly_with_130(media, tmp_path):
             if not b:
                 return
             chunks.append(b)
-            if b"frame/s" in b"".join(chunks):
+            if b"frames/s" in b"".join(chunks):  # the progress line (stderr is not a terminal)
                 seen.set()
 
     t = threading.Thread(target=read, daemon=True)

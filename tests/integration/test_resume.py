@@ -96,7 +96,7 @@ def test_killed_video_run_resumes_from_its_segments(long_video, tmp_path):
 
     r = _run(*args, "--resume", "-v")
     assert r.returncode == 0, r.stderr
-    assert f"resuming, {len(kept)} complete segment(s) kept" in r.stderr
+    assert f"resuming, {len(kept)} complete segments kept" in r.stderr
     assert f"{len(kept) * SEG} kept from the interrupted run" in r.stderr
     assert not parts.exists() and out.is_file()
     info = _probe(out)
