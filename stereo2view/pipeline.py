@@ -41,7 +41,7 @@ from .sinks import open_sinks, settings_hash
 from .stages import OrderedWorker, prefetch
 from .synthesis.views import synthesize_views
 from .temporal import TemporalFilter
-from .threads import thread_limits
+from .threads import limit_this_thread, thread_limits
 from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
@@ -232,7 +232,11 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
     """
     backend = _backend(cfg)  # imports torch for the learned backends, before the pools are set
     seconds = dict.fromkeys(STAGES, 0.0)
-    with thread_limits(cfg.runtime.threads), cfg.input.open() as source, contextlib.ExitStack() as stack:
+    with (
+        thread_limits(cfg.runtime.threads) as threads,
+        cfg.input.open() as source,
+        contextlib.ExitStack() as stack,
+    ):
         # plan
         info = source.info
         # Every output is decided (and checked writable) before any frame is read for the range.
@@ -267,6 +271,7 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
             log.info("resuming at frame %d of the selection (%d complete before it)", start, kept)
         # loop
         loop = _Loop(cfg, backend, drange, positions, tfilter, sinks, seconds, plan.render_size)
+        loop.threads = threads
         loop.convergence = convergence * (plan.render_size[0] / info.eye_width if plan.render_size else 1.0)
         done = loop.run(_pairs_from(source, cfg, start, total, stack), start, total, progress, stop)
         t = time.perf_counter()
@@ -287,6 +292,7 @@ class _Loop:
         self.tfilter, self.sinks, self.seconds = tfilter, sinks, seconds
         self.render_size = render_size  # display quilts: views synthesized at their tile size
         self.convergence = 0.0  # px at the views' size: zero-parallax disparity (HIT)
+        self.threads = 1  # --threads: numba's pool in the writer thread
 
     def run(
         self,
@@ -350,6 +356,7 @@ class _Loop:
         """Views of frame ``p`` and every sink (writer thread); nothing for a skipped frame."""
         if disp is None:
             return
+        limit_this_thread(self.threads)  # numba's pool size is per thread (this is the writer's)
         t2 = time.perf_counter()
         vpair, vdisp = (
             (pair, disp) if self.render_size is None else resize_for_views(pair, disp, self.render_size)

@@ -21,7 +21,7 @@ import cv2
 
 log = logging.getLogger(__name__)
 
-__all__ = ["default_threads", "thread_limits"]
+__all__ = ["default_threads", "thread_limits", "limit_this_thread"]
 
 
 def default_threads() -> int:
@@ -30,6 +30,14 @@ def default_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def limit_this_thread(n: int) -> None:
+    """numba's thread count is per calling thread: cap it in a worker thread of the run too
+    (the pipeline's writer thread runs the synthesis kernels)."""
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
 
 def _set_torch(torch, n: int) -> None:

@@ -19,25 +19,25 @@ def test_resume_with_the_range_the_auto_range_printed(tmp_path):
     shot = tmp_path / "sh"
     for eye in ("left", "right"):
         (shot / eye).mkdir(parents=True)
-    for i in range(4):
+    for i in range(12):
         left, right, _ = layered_scene(96, 64, -6, 8, rect=(28 + 2 * i, 20, 32, 24), seed=i)
         write_image(shot / "left" / f"sh.{1001 + i}.png", left, np.uint8)
         write_image(shot / "right" / f"sh.{1001 + i}.png", right, np.uint8)
     stop = Event()
 
     def progress(done, total):
-        if done == 2:
+        if done >= 1:  # frames ahead in the stage queues still get written
             stop.set()
 
     auto = build_config([shot], {"export": "disparity"}, output=tmp_path / "exr")
     with pytest.raises(Cancelled):
         run(auto, progress=progress, stop=stop)
-    printed = sorted(p.name for p in (tmp_path / "exr").glob("*.exr"))
-    assert printed == ["sh_disparity.1001.exr", "sh_disparity.1002.exr"]
+    written = sorted(p.name for p in (tmp_path / "exr").glob("*.exr"))
+    assert 1 <= len(written) < 12 and written[0] == "sh_disparity.1001.exr"
     with auto.input.open() as src:  # the auto range as the run chose (and printed) it
         rng = search_range(auto, src.info)
     explicit = build_config(
         [shot], {"export": "disparity", "range": (rng.dmin, rng.dmax)}, output=tmp_path / "exr", resume=True
     )
     result = run(explicit)
-    assert result.kept == 2 and result.frames == 4
+    assert result.kept == len(written) and result.frames == 12
