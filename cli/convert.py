@@ -12,9 +12,11 @@ import logging
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from contextlib import contextmanager
 
+from .._text import plural
 from ..config import DEFAULT_RANGE_TEXT, DEFAULT_VIEWS, SETTINGS, build_config, stage_titles
 from ..settings import Setting
 from .main import PROG, SUBCOMMANDS, Parser, global_options, setup_logging, version_string
@@ -41,7 +43,7 @@ defaults (no flags): range auto (feature matches on 5 frames plus a safety margi
   input as <stem>_s2v... (a folder <stem>_s2v/ when the run writes several files or EXRs). With
   --export and no view flags only the EXRs are written. Presets set the same settings in TOML
   tables named like the groups above ([input], [disparity] with [disparity.options], [temporal],
-  [views], [output], [camera]).
+  [views], [output], [camera], [runtime]).
 
 examples:
   {PROG} movie_SBS.mkv --range -100 100            5-view quilt video, audio copied
@@ -153,13 +155,34 @@ def explicit_settings(args: argparse.Namespace) -> dict:
 
 
 class _Progress:
-    """tqdm bar fed by the pipeline's ``progress(done, total)`` callback."""
+    """Progress fed by the pipeline's ``progress(done, total)`` callback: a tqdm bar on a
+    terminal; otherwise (a log file, a pipe) one line every ``every_pct`` % of a known total (every
+    ``every_frames`` frames of an unknown one), so logs do not fill with redrawn bars."""
 
-    def __init__(self, enabled: bool):
+    def __init__(self, enabled: bool, tty: bool | None = None, every_pct: int = 10, every_frames: int = 100):
         self.enabled, self.bar = enabled, None
+        self.tty = sys.stderr.isatty() if tty is None else tty
+        self.every_pct, self.every_frames = every_pct, every_frames
+        self._last_step, self._t0 = -1, 0.0
+
+    def _line(self, done: int, total: int | None) -> None:
+        if done == 0:
+            self._t0 = time.perf_counter()
+            return
+        step = done * 100 // (total * self.every_pct) if total else done // self.every_frames
+        if step == self._last_step and done != total:
+            return
+        self._last_step = step
+        rate = done / max(time.perf_counter() - self._t0, 1e-9)
+        where = f"{done * 100 // total} % ({done}/{total} frames)" if total else plural(done, "frame")
+        sys.stderr.write(f"{PROG}: {where}, {rate:.2f} frames/s\n")
+        sys.stderr.flush()
 
     def __call__(self, done: int, total: int | None) -> None:
         if not self.enabled:
+            return
+        if not self.tty:
+            self._line(done, total)
             return
         if self.bar is None:
             from tqdm import tqdm
@@ -242,7 +265,8 @@ def main(argv: Sequence[str]) -> int:
     if not args.quiet:
         secs = sum(result.seconds.values())
         print(
-            f"{PROG}: {result.frames} frame(s) in {secs:.1f}s (range {result.range}, {result.backend})"
+            f"{PROG}: {plural(result.frames, 'frame')} in {secs:.1f}s "
+            f"(range {result.range}, {result.backend})"
             + (f"; {result.kept} kept from the interrupted run" if result.kept else ""),
             file=sys.stderr,
         )

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -53,6 +54,7 @@ __all__ = [
     "OutputConfig",
     "TemporalConfig",
     "ResumeConfig",
+    "RuntimeConfig",
     "PipelineConfig",
     "Preset",
     "list_presets",
@@ -336,6 +338,25 @@ class ViewsConfig(_Checked):
         default_text=f"{DEFAULT_VIEWS} evenly spaced views",
     )
 
+    convergence: float | str | None = setting(
+        None,
+        kind="px_or_auto",
+        metavar="PX|auto",
+        help="horizontal image translation: the disparity d (px) put at the screen plane (views "
+        "shifted apart by (p - 0.5) * PX, so the pair's parallax becomes d - PX); 'auto': the "
+        "nearest large object (the histogram peak of largest d holding >= 10 %% of the sampled "
+        "disparities) goes to the screen",
+        default_text="none: the input's own convergence",
+    )
+    max_parallax: float | None = setting(
+        None,
+        kind="percent",
+        metavar="N%",
+        help="depth budget: the positions are narrowed about their centre until p1 and p99 of the "
+        "sampled on-screen parallax stay within N %% of the width (e.g. 2%%); never widened",
+        default_text="no limit",
+    )
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "positions", tuple(float(p) for p in self.positions))
         if not all(math.isfinite(p) for p in self.positions):
@@ -434,10 +455,33 @@ class OutputConfig(_Checked):
         default_text="about 5 previews per run, each frame of a run of up to 5 frames",
     )
 
+    name: str | None = setting(
+        None,
+        kind="str",
+        metavar="PATTERN",
+        help="name of per-frame files (EXRs, view sequences, previews) with one frame-number "
+        "placeholder, %%04d or ####, e.g. sh010_disparity.%%04d; the number is the plate's (frame "
+        "folders) or the source frame number plus --frame-offset",
+        default_text="frame folders: the plates' names, sh010.1001 -> sh010_disparity.1001.exr; "
+        "other inputs: <stem>.<frame:06d>",
+    )
+    frame_offset: int = setting(
+        0,
+        minimum=0,
+        metavar="N",
+        help="number of the first source frame in per-frame file names of videos and images "
+        "(e.g. 1001); frame folders keep their plates' numbers",
+    )
+    path_is_folder: bool = False  # -o given with a trailing slash: a folder, whatever its name
+
     def __post_init__(self) -> None:
         if self.path is not None:
             object.__setattr__(self, "path", Path(self.path))
         super().__post_init__()
+        if self.name is not None:
+            from .outputs import name_pattern
+
+            object.__setattr__(self, "name", name_pattern(self.name))
 
 
 @dataclass(frozen=True)
@@ -455,6 +499,25 @@ class ResumeConfig(_Checked):
         metavar="N",
         help="video outputs are written in segments of N frames, joined by stream copy at the end "
         "(the temporal filter restarts at each segment)",
+    )
+
+
+@dataclass(frozen=True)
+class RuntimeConfig(_Checked):
+    """How the run uses the machine: ``threads`` per thread pool (torch, OpenCV, numba; see
+    :mod:`stereo2view.threads`); ``None`` = the cores this process may use."""
+
+    TABLE: ClassVar[str] = "runtime"
+    TITLE: ClassVar[str] = "runtime"
+
+    threads: int | None = setting(
+        None,
+        kind="int",
+        minimum=1,
+        metavar="N",
+        help="threads per pool (torch, OpenCV, numba: the stages run one after another); beside "
+        "another busy process give fewer, e.g. 1",
+        default_text="the machine's cores",
     )
 
 
@@ -493,12 +556,21 @@ _STAGES: tuple[type, ...] = (
     OutputConfig,
     ResumeConfig,
     CameraConfig,
+    RuntimeConfig,
 )
 
 #: Every setting by flat key, in CLI/--help order: generated from the stage configs' fields
 #: (:func:`stereo2view.settings.setting`) plus the derived ``views``.
 SETTINGS: dict[str, Setting] = collect(
-    InputConfig, DisparityConfig, TemporalConfig, VIEWS, ViewsConfig, OutputConfig, ResumeConfig, CameraConfig
+    InputConfig,
+    DisparityConfig,
+    TemporalConfig,
+    VIEWS,
+    ViewsConfig,
+    OutputConfig,
+    ResumeConfig,
+    CameraConfig,
+    RuntimeConfig,
 )
 _FIELDS: dict[type, list[Setting]] = {
     cls: [s for s in SETTINGS.values() if s.owner is cls] for cls in _STAGES
@@ -538,6 +610,7 @@ class PipelineConfig:
     synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     resume: ResumeConfig = field(default_factory=ResumeConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
 
     def __post_init__(self) -> None:
         out, n = self.output, len(self.views.positions)
@@ -751,18 +824,20 @@ def config_from_settings(
     return PipelineConfig(
         input=_stage(InputConfig, s, paths=tuple(inputs)),
         disparity=_stage(DisparityConfig, s, range=drange),
-        views=ViewsConfig(positions),
+        views=_stage(ViewsConfig, s, positions=positions),
         camera=_stage(CameraConfig, s),
         output=_stage(
             OutputConfig,
             s,
             path=Path(output) if output else None,
+            path_is_folder=bool(output) and str(output).endswith(("/", os.sep)),
             pack=pack,
             preview=bool(s.get("preview", False)) or "preview_every" in s,
         ),
         synthesis=synthesis_config(synthesis or {}),
         temporal=_stage(TemporalConfig, s),
         resume=_stage(ResumeConfig, s, resume=resume),
+        runtime=_stage(RuntimeConfig, s),
     )
 
 

@@ -18,14 +18,20 @@ Outputs and names: :mod:`stereo2view.outputs` and docs/usage.md. Video sources g
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from threading import Event
 
+import numpy as np
+
+from ._text import plural
+from .analysis import frame_disparities
 from .config import PipelineConfig
-from .disparity.autorange import estimate_range, sample_selection
+from .convergence import auto_convergence, budget_positions, shift_view, view_shift
+from .disparity.autorange import estimate_range, sample_selection, stereo_evidence
 from .disparity.base import DisparityBackend, backend_accepts, create_backend
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
@@ -35,11 +41,12 @@ from .sinks import open_sinks, settings_hash
 from .stages import OrderedWorker, prefetch
 from .synthesis.views import synthesize_views
 from .temporal import TemporalFilter
+from .threads import limit_this_thread, thread_limits
 from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunResult", "run", "search_range"]
+__all__ = ["RunResult", "run", "search_range", "check_stereo"]
 
 ProgressFn = Callable[[int, "int | None"], None]
 STAGES = ("decode", "disparity", "synthesis", "encode", "export")
@@ -72,19 +79,95 @@ def _backend(cfg: PipelineConfig) -> DisparityBackend:
         raise S2VError(f"--model {d.model}{what}: {e}") from None
 
 
-def search_range(cfg: PipelineConfig, info: SourceInfo) -> DisparityRange:
-    """The range to search: the configured one, else the automatic estimate from a few pairs
-    spread over the selection (falling back to the default range for the eye width)."""
-    drange = cfg.disparity.range_for(info.eye_width)
-    if cfg.disparity.range is not None:
-        return drange
+def _sample_pairs(cfg: PipelineConfig, info: SourceInfo) -> list[StereoPair]:
+    """5 pairs spread over the selection (videos: over its first 10 s)."""
     fps = float(info.output_fps) if info.output_fps else None
     offset, count, stride = sample_selection(info.frame_count, 5, info.kind in ("video", "two_videos"), fps)
     with cfg.input.open(skip=offset, count=count, stride=stride) as src:
-        pairs = list(src)
-    est = estimate_range(pairs, fallback=drange)
+        return list(src)
+
+
+def search_range(
+    cfg: PipelineConfig, info: SourceInfo, samples: list[StereoPair] | None = None
+) -> DisparityRange:
+    """The range to search: the configured one, else the automatic estimate from a few pairs
+    spread over the selection (``samples``, else :func:`_sample_pairs`; falling back to the
+    default range for the eye width)."""
+    drange = cfg.disparity.range_for(info.eye_width)
+    if cfg.disparity.range is not None:
+        return drange
+    est = estimate_range(samples if samples is not None else _sample_pairs(cfg, info), fallback=drange)
     est.announce()
     return est.range
+
+
+def check_stereo(info: SourceInfo, samples: list[StereoPair]) -> None:
+    """A layout guessed from the aspect ratio alone must give halves that look like a stereo pair
+    (:func:`~stereo2view.disparity.autorange.stereo_evidence`); else :class:`InputError` (a 2D
+    video is not converted into scrambled views). An explicit ``--layout`` skips the check."""
+    if info.layout_source != "aspect ratio" or info.layout is None:
+        return
+    ev = stereo_evidence(samples)
+    log.debug("stereo evidence: %s", ev.describe())
+    if not ev.stereo:
+        name = info.paths[0].name if info.paths else info.input_stem
+        halves = "halves" if info.layout.horizontal else "top and bottom"
+        w, h = info.eye_width, info.eye_height
+        w, h = (2 * w, h) if info.layout.horizontal else (w, 2 * h)  # the packed frame
+        raise InputError(
+            f"{name}: the {halves} do not look like a stereo pair ({ev.describe()}; a stereo pair "
+            f"has most on agreeing rows): is it a 2D video? Its layout {info.layout.value} was only "
+            f"guessed from the {w}x{h} aspect ratio; give --layout {info.layout.value} (or "
+            "sbs/tab/htab) to convert it anyway"
+        )
+
+
+def depth_controls(
+    cfg: PipelineConfig, info: SourceInfo, positions: tuple[float, ...], samples: list[StereoPair]
+) -> tuple[tuple[float, ...], float]:
+    """``(positions, convergence px)`` after ``--convergence`` and ``--max-parallax``
+    (:mod:`stereo2view.convergence`), from the disparities of ``samples`` where needed."""
+    v = cfg.views
+    if v.convergence is None and v.max_parallax is None:
+        return positions, 0.0
+    values = np.zeros(0, np.float32)
+    if v.convergence == "auto" or v.max_parallax is not None:
+        values = np.concatenate([frame_disparities(p) for p in samples]) if samples else values
+    if v.convergence == "auto":
+        if values.size == 0:
+            raise InputError("--convergence auto: no disparities found on the sampled frames; give PX")
+        convergence = auto_convergence(values)
+        how = "auto: the nearest large object"
+    else:
+        convergence, how = float(v.convergence or 0.0), "given"
+    scale = 1.0
+    if v.max_parallax is not None:
+        positions, scale = budget_positions(positions, values, info.eye_width, convergence, v.max_parallax)
+    log.info(
+        "convergence %g px (%s)%s",
+        convergence,
+        how,
+        f"; max parallax {v.max_parallax:g} %: positions {' '.join(f'{p:g}' for p in positions)} "
+        f"(depth scaled by {scale:g})"
+        if v.max_parallax is not None
+        else "",
+    )
+    return positions, convergence
+
+
+def _layout_text(info: SourceInfo) -> str:
+    """``, hsbs (aspect ratio guess), left eye first`` for the plan's log line."""
+    first = "right eye first" if info.swap_eyes else "left eye first"
+    if info.layout is None:
+        return (
+            f", separate eyes, {'right' if info.swap_eyes else 'left'} input first"
+            if info.kind != "frames"
+            else ""
+        )
+    src = f" from the {info.layout_source}" if info.layout_source else ""
+    if info.layout_source == "aspect ratio":
+        src = " guessed from the aspect ratio"
+    return f", {info.layout.value}{src}, {first}"
 
 
 def _log_plan(
@@ -92,26 +175,27 @@ def _log_plan(
 ) -> None:
     positions = cfg.views.positions if plan.streams else ()
     log.info(
-        "%s: %s, %dx%d per eye%s, %s frame(s); range %s, model %s; %d view(s) at %s; pack %s",
+        "%s: %s, %dx%d per eye%s, %s; range %s, model %s; %s at %s; pack %s",
         output_stem(info),
         info.kind,
         info.eye_width,
         info.eye_height,
-        f", {info.layout.value}" if info.layout is not None else "",
-        info.frame_count or "?",
+        _layout_text(info),
+        plural(info.frame_count, "frame"),
         drange,
         cfg.disparity.model,
-        len(positions),
+        plural(len(positions), "view"),
         " ".join(f"{p:g}" for p in positions) or "-",
         plan.pack,
     )
     log.info("temporal filter %s", "on" if tfilter is not None else "off")
     for s in plan.streams:
         log.info("output %s -> %s", s.label, s.path)
+    assert plan.names is not None
     if plan.exr_dir is not None:
-        log.info("EXR (%s) -> %s", ",".join(cfg.output.export), plan.exr_dir / f"{plan.exr_name}.NNNNNN.exr")
+        log.info("EXR (%s) -> %s", ",".join(cfg.output.export), plan.exr_dir / f"{plan.names.exr(0)}.exr")
     if plan.preview_dir is not None:
-        log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.exr_name}.NNNNNN.<kind>.png")
+        log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.names.preview(0)}.<kind>.png")
 
 
 def _first_missing(sinks: Sequence[Sink], total: int | None) -> int:
@@ -146,20 +230,38 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
     already written stay) and raises :class:`~stereo2view.errors.Cancelled`. Bad input and
     unwritable outputs raise :class:`~stereo2view.errors.S2VError` subclasses.
     """
-    backend = _backend(cfg)
+    backend = _backend(cfg)  # imports torch for the learned backends, before the pools are set
     seconds = dict.fromkeys(STAGES, 0.0)
-    with cfg.input.open() as source, contextlib.ExitStack() as stack:
+    with (
+        thread_limits(cfg.runtime.threads) as threads,
+        cfg.input.open() as source,
+        contextlib.ExitStack() as stack,
+    ):
         # plan
         info = source.info
-        drange = search_range(cfg, info)
+        # Every output is decided (and checked writable) before any frame is read for the range.
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
+        guessed = info.layout_source == "aspect ratio"
+        v = cfg.views
+        shaping = bool(plan.streams) and (v.convergence == "auto" or v.max_parallax is not None)
+        need = guessed or cfg.disparity.range is None or shaping
+        samples = _sample_pairs(cfg, info) if need else None
+        if samples is not None:
+            check_stereo(info, samples)
+        drange = search_range(cfg, info, samples)
         positions = cfg.views.positions if plan.streams else ()
+        convergence = 0.0
+        if plan.streams:
+            positions, convergence = depth_controls(cfg, info, positions, samples or [])
+            cfg = dataclasses.replace(
+                cfg, views=dataclasses.replace(cfg.views, positions=positions, convergence=convergence)
+            )
         tfilter = TemporalFilter(cfg.temporal) if cfg.temporal.active_for(info.kind) else None
         _log_plan(cfg, info, plan, drange, tfilter)
-        # sinks
-        sinks = open_sinks(
-            stack, plan, cfg, info, settings_hash(cfg, info, extra=str(drange)), len(positions)
-        )
+        # sinks: the resume guard hashes the resolved settings, so "--range auto" and the range
+        # it chose given explicitly are the same run
+        resolved = dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=drange))
+        sinks = open_sinks(stack, plan, cfg, info, settings_hash(resolved, info), len(positions))
         total, seg = info.frame_count, cfg.resume.segment_frames
         kept = _first_missing(sinks, total) if cfg.resume.resume else 0
         # Work restarts at a segment boundary, where the temporal filter restarts anyway, so
@@ -169,12 +271,14 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
             log.info("resuming at frame %d of the selection (%d complete before it)", start, kept)
         # loop
         loop = _Loop(cfg, backend, drange, positions, tfilter, sinks, seconds, plan.render_size)
+        loop.threads = threads
+        loop.convergence = convergence * (plan.render_size[0] / info.eye_width if plan.render_size else 1.0)
         done = loop.run(_pairs_from(source, cfg, start, total, stack), start, total, progress, stop)
         t = time.perf_counter()
     seconds["encode"] += time.perf_counter() - t  # closing the videos flushes the encoders
     if total is not None and done != total:
-        log.info("decoded %d frame(s); the container announced %d", done, total)
-    log.info("done: %d frame(s); %s", done, ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
+        log.info("decoded %s; the container announced %d", plural(done, "frame"), total)
+    log.info("done: %s; %s", plural(done, "frame"), ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
     return RunResult(plan.paths, done, seconds, drange, cfg.disparity.model, tuple(positions), kept)
 
 
@@ -187,6 +291,8 @@ class _Loop:
         self.cfg, self.backend, self.drange, self.positions = cfg, backend, drange, positions
         self.tfilter, self.sinks, self.seconds = tfilter, sinks, seconds
         self.render_size = render_size  # display quilts: views synthesized at their tile size
+        self.convergence = 0.0  # px at the views' size: zero-parallax disparity (HIT)
+        self.threads = 1  # --threads: numba's pool in the writer thread
 
     def run(
         self,
@@ -219,7 +325,7 @@ class _Loop:
             for pair in queued:
                 if stop is not None and stop.is_set():
                     raise Cancelled(
-                        f"interrupted after {start + writer.completed} frame(s); complete "
+                        f"interrupted after {plural(start + writer.completed, 'frame')}; complete "
                         "segments/frames kept (rerun with --resume to continue)"
                     )
                 disp = self.estimate(done, pair)
@@ -250,11 +356,14 @@ class _Loop:
         """Views of frame ``p`` and every sink (writer thread); nothing for a skipped frame."""
         if disp is None:
             return
+        limit_this_thread(self.threads)  # numba's pool size is per thread (this is the writer's)
         t2 = time.perf_counter()
         vpair, vdisp = (
             (pair, disp) if self.render_size is None else resize_for_views(pair, disp, self.render_size)
         )
         views = synthesize_views(vpair, vdisp, self.positions, self.cfg.synthesis) if self.positions else []
+        if self.convergence:
+            views = [shift_view(w, view_shift(w.position, self.convergence)) for w in views]
         self.seconds["synthesis"] += time.perf_counter() - t2
         frame = Frame(pair, disp, views)
         for sink in self.sinks:

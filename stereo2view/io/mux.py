@@ -22,7 +22,15 @@ from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MUXERS", "muxer_for", "AudioCopier", "join_segments", "ffmpeg_message"]
+__all__ = ["MUXERS", "STEREO_MODES", "muxer_for", "AudioCopier", "join_segments", "ffmpeg_message"]
+
+#: Packed stereo outputs: ``(Matroska stereo_mode tag, H.264 frame_packing_arrangement_type)``.
+STEREO_MODES = {
+    "sbs": ("left_right", 3),
+    "hsbs": ("left_right", 3),
+    "tab": ("top_bottom", 4),
+    "htab": ("top_bottom", 4),
+}
 
 
 def ffmpeg_message(e: BaseException) -> str:
@@ -89,10 +97,13 @@ def join_segments(
     fps: Fraction,
     audio_source: Path | None = None,
     audio_start: float = 0.0,
+    stereo: str | None = None,
 ) -> int:
     """Remux ``segments`` (same codec and size, each starting at time 0) one after the other into
     ``path`` by packet copy, timestamps shifted by the frames before; copy the audio of
-    ``audio_source`` from ``audio_start`` s, cut at the joined video's end. Returns the frame count.
+    ``audio_source`` from ``audio_start`` s, cut at the joined video's end. ``stereo``: a packed
+    stereo layout (``sbs``...) tagged as the Matroska ``stereo_mode`` of an mkv (stream copy keeps
+    the codec's colour tags, sample aspect ratio and H.264 frame-packing SEI). Returns the frame count.
     Atomic: a temporary file renamed onto ``path``. Raises ``OutputError``."""
     path = Path(path)
     fmt = muxer_for(path)
@@ -104,6 +115,8 @@ def join_segments(
     try:
         with av.open(str(segments[0])) as first:
             ost = out.add_stream_from_template(first.streams.video[0])
+        if stereo in STEREO_MODES and fmt == "matroska":
+            ost.metadata["stereo_mode"] = STEREO_MODES[stereo][0]
         if audio_source is not None:
             audio = AudioCopier(Path(audio_source), out, fmt, audio_start)
         offset = 0  # frames before the current segment
@@ -115,15 +128,16 @@ def join_segments(
                 for pkt in c.demux(ist):
                     if pkt.size == 0:
                         continue  # the demuxer's flush packet
+                    dts = None if pkt.dts is None else round(pkt.dts * tb / frame_tb) + offset
                     pkt.pts = None if pkt.pts is None else round(pkt.pts * tb / frame_tb) + offset
-                    pkt.dts = None if pkt.dts is None else round(pkt.dts * tb / frame_tb) + offset
+                    pkt.dts = dts
                     pkt.duration = 1
                     pkt.time_base = frame_tb
                     pkt.stream = ost
-                    out.mux(pkt)
+                    out.mux(pkt)  # rescales pkt's timestamps to the stream's time base
                     count += 1
-                    if audio is not None and pkt.dts is not None:
-                        audio.mux_until(float((pkt.dts + 1) * frame_tb))
+                    if audio is not None and dts is not None:  # in frames (pkt.dts is rescaled now)
+                        audio.mux_until(float((dts + 1) * frame_tb))
             offset += count
         if audio is not None:
             audio.finish(float(offset * frame_tb))
@@ -150,8 +164,9 @@ def _drop(out, audio, tmp: Path) -> None:
 class AudioCopier:
     """Copy (or re-encode to AAC) the first audio stream of ``source`` into ``out``, in step with the video.
 
-    Audio times are shifted by ``-start`` s; packets/frames ending before ``start`` are skipped and
-    those starting at or after the video's end are dropped.
+    Audio times are shifted by ``-start`` s; a packet is kept when most of it lies inside the
+    span ``[start, start + video duration)``, so the audio starts and ends within half a packet
+    of the video (10.7 ms for AAC at 48 kHz).
     """
 
     def __init__(self, source: Path, out: av.container.OutputContainer, fmt: str, start: float) -> None:
@@ -206,9 +221,11 @@ class AudioCopier:
             ts = p.pts if p.pts is not None else p.dts
             rel = ts - self._offset  # type: ignore[operator]  # output time, source time_base units
             dur = p.duration or 0
-            if rel + dur <= 0 and rel < 0:
-                continue  # ends before the span starts
-            if float(rel * self._tb) >= t_end:
+            # A packet belongs to the span if most of it does: the copied audio then starts and
+            # ends within half a packet of the video (AAC: 1024 samples, 10.7 ms at 48 kHz).
+            if rel < 0 and rel + dur / 2 <= 0:
+                continue  # mostly before the span starts
+            if float((rel + dur / 2) * self._tb) >= t_end:
                 if not final:
                     self._pending = p
                 break
