@@ -201,7 +201,8 @@ class _Progress:
 
 @contextmanager
 def _stop_on_sigint(stop: threading.Event):
-    """First Ctrl-C: stop after the current frame; a second one interrupts at once."""
+    """First Ctrl-C (or SIGTERM, as a batch scheduler sends before killing a job): stop after the
+    current frame, keeping complete segments and frames for --resume; a second one interrupts at once."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -210,13 +211,15 @@ def _stop_on_sigint(stop: threading.Event):
         if stop.is_set():
             raise KeyboardInterrupt
         stop.set()
-        log.warning("stopping after the current frame (Ctrl-C again to abort now)")
+        what = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+        log.warning("%s: stopping after the current frame (Ctrl-C again to abort now)", what)
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, h in previous.items():
+            signal.signal(sig, h)
 
 
 def _range_auto(argv: Sequence[str]) -> list[str]:
@@ -253,15 +256,27 @@ def main(argv: Sequence[str]) -> int:
     )
     log.debug("config: %s", cfg)
 
-    from ..pipeline import run
-
     stop = threading.Event()
     progress = _Progress(enabled=not args.quiet)
     try:
         with _stop_on_sigint(stop):
-            result = run(cfg, progress=progress, stop=stop)
+            if cfg.runtime.executor == "ray":
+                from ..executor import run_ray
+
+                rt = cfg.runtime
+                result = run_ray(cfg, progress, stop, address=rt.ray_address, workers=rt.workers)
+            else:
+                from ..pipeline import run
+
+                result = run(cfg, progress=progress, stop=stop)
     finally:
         progress.close()
+    if cfg.resume.segment is not None and not args.quiet:
+        print(
+            f"{PROG}: segment {cfg.resume.segment} done; when every job is, run "
+            f"'{PROG} join {result.outputs[0] if len(result.outputs) == 1 else '<output folder>'}'",
+            file=sys.stderr,
+        )
     if not args.quiet:
         secs = sum(result.seconds.values())
         print(

@@ -25,6 +25,7 @@ PROG = "stereo2view"
 SUBCOMMANDS = {
     "presets": "stereo2view.cli.presets_cmd",
     "analyze": "stereo2view.cli.analyze_cmd",
+    "join": "stereo2view.cli.join_cmd",
     "eval": "stereo2view.cli.eval_cmd",
     "train": "stereo2view.cli.train_cmd",
 }

@@ -70,6 +70,9 @@ STEREO_PACKS = ("sbs", "hsbs", "tab", "htab")
 PACKS = ("auto", *STEREO_PACKS, "anaglyph", "quilt", "separate", "frames", "none")
 EXPORTS = ("disparity", "confidence", "depth")
 TEMPORAL_MODES = ("auto", "on", "off")
+#: ``--executor`` choices (see :mod:`stereo2view.executor`).
+EXECUTORS = ("local", "ray")
+
 #: Video outputs are written in segments of this many frames (joined at the end; see --resume).
 DEFAULT_SEGMENT_FRAMES = 240
 #: Number of evenly spaced views when neither ``--views`` nor ``--positions`` is set.
@@ -497,9 +500,39 @@ class ResumeConfig(_Checked):
         DEFAULT_SEGMENT_FRAMES,
         minimum=1,
         metavar="N",
-        help="video outputs are written in segments of N frames, joined by stream copy at the end "
-        "(the temporal filter restarts at each segment)",
+        help="video outputs are written in segments of N frames, joined by stream copy at the end; "
+        "segments are also the unit of --segment and --executor ray work",
     )
+    segment: str | None = setting(
+        None,
+        kind="str",
+        metavar="K/N",
+        help="compute only the K-th of N equal blocks of segments (K = 1..N), e.g. one job of a "
+        "render-farm array; outputs are left in <output>.parts/ and frame folders until "
+        "'stereo2view join OUTPUT' assembles them (the result equals a single run's)",
+        default_text="the whole selection",
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.segment is not None:
+            parse_segment(self.segment)  # S2VError when malformed
+
+    @property
+    def block(self) -> tuple[int, int] | None:
+        """``(K, N)`` of ``--segment K/N`` (``None``: the whole selection)."""
+        return None if self.segment is None else parse_segment(self.segment)
+
+
+def parse_segment(text: str) -> tuple[int, int]:
+    """``"K/N"`` -> ``(K, N)`` with ``1 <= K <= N``; :class:`S2VError` otherwise."""
+    try:
+        k, n = (int(v) for v in str(text).split("/"))
+    except ValueError:
+        raise S2VError(f"--segment {text}: give K/N, e.g. 3/10 (the 3rd of 10 blocks)") from None
+    if not 1 <= k <= n:
+        raise S2VError(f"--segment {text}: K must be 1..N")
+    return k, n
 
 
 @dataclass(frozen=True)
@@ -518,6 +551,28 @@ class RuntimeConfig(_Checked):
         help="threads per pool (torch, OpenCV, numba: the stages run one after another); beside "
         "another busy process give fewer, e.g. 1",
         default_text="the machine's cores",
+    )
+    executor: str = setting(
+        "local",
+        choices=EXECUTORS,
+        help="where segments are computed: local (this process) or ray (Ray tasks, one model load "
+        "per worker, failed or lost segments retried; pip install 'stereo2view[ray]')",
+    )
+    ray_address: str | None = setting(
+        None,
+        kind="str",
+        metavar="ADDRESS",
+        help="Ray cluster to use (e.g. auto, or ray://head:10001); outputs must be on storage the "
+        "workers share",
+        default_text="a local Ray instance started for the run",
+    )
+    workers: int | None = setting(
+        None,
+        kind="int",
+        minimum=1,
+        metavar="N",
+        help="Ray workers (actors, one model each)",
+        default_text="the cluster's CPUs / --threads",
     )
 
 

@@ -20,7 +20,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import math
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from threading import Event
@@ -35,6 +37,7 @@ from .disparity.autorange import estimate_range, sample_selection, stereo_eviden
 from .disparity.base import DisparityBackend, backend_accepts, create_backend
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
+from .io.segments import segment_count
 from .io.source import SourceInfo, StereoSource
 from .outputs import Frame, OutputPlan, Sink, input_image_ext, output_stem, plan_outputs
 from .sinks import open_sinks, settings_hash
@@ -46,7 +49,7 @@ from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunResult", "run", "search_range", "check_stereo"]
+__all__ = ["RunResult", "run", "search_range", "check_stereo", "block_segments", "warmup_frames", "prepare"]
 
 ProgressFn = Callable[[int, "int | None"], None]
 STAGES = ("decode", "disparity", "synthesis", "encode", "export")
@@ -198,39 +201,96 @@ def _log_plan(
         log.info("preview PNGs -> %s", plan.preview_dir / f"{plan.names.preview(0)}.<kind>.png")
 
 
-def _first_missing(sinks: Sequence[Sink], total: int | None) -> int:
-    """First selection position some output still lacks (all complete: ``total``)."""
-    p = 0
-    while (total is None or p < total) and sinks and all(s.done(p) for s in sinks):
+def _first_missing(sinks: Sequence[Sink], first: int, end: int | None) -> int:
+    """First selection position from ``first`` on that some output still lacks (all complete:
+    ``end``)."""
+    p = first
+    while (end is None or p < end) and sinks and all(s.done(p) for s in sinks):
         p += 1
     return p
 
 
+def warmup_frames(cfg: PipelineConfig) -> int:
+    """Frames before a segment that warm the temporal filter up: twice its memory (its history
+    weight is saturated by then), at most 16."""
+    return min(16, math.ceil(2 * cfg.temporal.memory))
+
+
+def block_segments(block: tuple[int, int], total: int | None, segment_frames: int) -> tuple[int, int]:
+    """Segment indices ``[k0, k1)`` of ``--segment K/N``: the K-th of N blocks of consecutive
+    segments of ``segment_frames`` frames over a ``total``-frame selection, as equal as whole
+    segments allow. ``S2VError`` when the total is unknown or there are fewer segments than N."""
+    k, n = block
+    if total is None:
+        raise S2VError("--segment needs a known frame count; give --frames")
+    count = segment_count(total, segment_frames)
+    if n > count:
+        raise S2VError(
+            f"--segment {k}/{n}: the selection has only {plural(count, 'segment')} of {segment_frames} "
+            f"frames; give N <= {count} or a smaller --segment-frames"
+        )
+    return (k - 1) * count // n, k * count // n
+
+
 def _pairs_from(
-    source: StereoSource, cfg: PipelineConfig, start: int, total: int | None, stack: contextlib.ExitStack
+    source: StereoSource,
+    cfg: PipelineConfig,
+    start: int,
+    end: int | None,
+    total: int | None,
+    stack: contextlib.ExitStack,
 ) -> Iterator[StereoPair]:
-    """The source's pairs from selection position ``start`` on (a fresh source past the skipped
-    frames: they are decoded but not converted)."""
-    if start == 0:
+    """The source's pairs of selection positions ``[start, end)`` (``end`` ``None``: to the end;
+    a fresh source past the skipped frames: they are decoded but not converted)."""
+    if start == 0 and end == total:
         return iter(source)
     if total is not None and start >= total:
         return iter(())
+    count = None if end is None else end - start
     try:
-        return iter(stack.enter_context(cfg.input.open(skip=start)))
+        return iter(stack.enter_context(cfg.input.open(skip=start, count=count)))
     except InputError:  # nothing left after the complete part
         return iter(())
 
 
-def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | None = None) -> RunResult:
+def prepare(cfg: PipelineConfig) -> tuple[PipelineConfig, SourceInfo, OutputPlan]:
+    """What a driver decides once for all the workers of a distributed run: ``cfg`` with its
+    search range resolved (``--range auto`` estimated here, so every worker searches the same
+    range), the source description and the output plan. Checks like :func:`run` does."""
+    with cfg.input.open() as source:
+        info = source.info
+    plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
+    need = info.layout_source == "aspect ratio" or cfg.disparity.range is None
+    samples = _sample_pairs(cfg, info) if need else None
+    if samples is not None:
+        check_stereo(info, samples)
+    drange = search_range(cfg, info, samples)
+    return dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=drange)), info, plan
+
+
+def run(
+    cfg: PipelineConfig,
+    progress: ProgressFn | None = None,
+    stop: Event | None = None,
+    *,
+    segments: tuple[int, int] | None = None,
+    backend: DisparityBackend | None = None,
+) -> RunResult:
     """Run the whole job described by ``cfg``; returns what was written.
 
     ``progress(done, total)`` is called once before the first frame (``done = 0``) and after every
     frame (``total`` is ``None`` when the source cannot tell). When ``stop`` is set the run stops
-    before the next frame, removes the outputs it had not finished (complete EXR/image files
-    already written stay) and raises :class:`~stereo2view.errors.Cancelled`. Bad input and
-    unwritable outputs raise :class:`~stereo2view.errors.S2VError` subclasses.
+    before the next frame, removes the outputs it had not finished (complete segments, EXR and
+    image files already written stay) and raises :class:`~stereo2view.errors.Cancelled`. Bad input
+    and unwritable outputs raise :class:`~stereo2view.errors.S2VError` subclasses.
+
+    ``segments``: compute only the segments ``[k0, k1)`` (``--segment K/N`` gives them through
+    :func:`block_segments`): their outputs are written beside other processes' (video segments in
+    ``<output>.parts/``, frame files in their folders) and nothing is joined (``stereo2view join``);
+    ``progress`` then counts the block's frames. ``backend``: a backend already loaded (Ray workers
+    load their model once); else it is created from ``cfg``.
     """
-    backend = _backend(cfg)  # imports torch for the learned backends, before the pools are set
+    backend = backend or _backend(cfg)  # imports torch for the learned backends, before the pools are set
     seconds = dict.fromkeys(STAGES, 0.0)
     with (
         thread_limits(cfg.runtime.threads) as threads,
@@ -241,6 +301,13 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
         info = source.info
         # Every output is decided (and checked writable) before any frame is read for the range.
         plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
+        total, seg = info.frame_count, cfg.resume.segment_frames
+        if segments is None and cfg.resume.block is not None:
+            segments = block_segments(cfg.resume.block, total, seg)
+        first, end = 0, total
+        if segments is not None:
+            first = segments[0] * seg
+            end = segments[1] * seg if total is None else min(segments[1] * seg, total)
         guessed = info.layout_source == "aspect ratio"
         v = cfg.views
         shaping = bool(plan.streams) and (v.convergence == "auto" or v.max_parallax is not None)
@@ -261,25 +328,42 @@ def run(cfg: PipelineConfig, progress: ProgressFn | None = None, stop: Event | N
         # sinks: the resume guard hashes the resolved settings, so "--range auto" and the range
         # it chose given explicitly are the same run
         resolved = dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=drange))
-        sinks = open_sinks(stack, plan, cfg, info, settings_hash(resolved, info), len(positions))
-        total, seg = info.frame_count, cfg.resume.segment_frames
-        kept = _first_missing(sinks, total) if cfg.resume.resume else 0
-        # Work restarts at a segment boundary, where the temporal filter restarts anyway, so
-        # a resumed run writes exactly what an uninterrupted one would.
+        shared = segments is not None
+        sinks = open_sinks(stack, plan, cfg, info, settings_hash(resolved, info), len(positions), shared)
+        kept = _first_missing(sinks, first, end) if cfg.resume.resume or shared else first
+        # Work restarts at a segment boundary; the temporal filter is restarted there and warmed
+        # up on the frames before it, in every run, so a resumed run, a --segment job or a Ray
+        # worker writes exactly what one uninterrupted run would.
         start = (kept // seg) * seg
-        if start:
+        if start > first:
             log.info("resuming at frame %d of the selection (%d complete before it)", start, kept)
+        warm = max(0, start - warmup_frames(cfg)) if tfilter is not None else start
+        if segments is not None and end is not None:
+            log.info(
+                "segments %d-%d: frames %d-%d of the selection", segments[0], segments[1] - 1, first, end - 1
+            )
         # loop
         loop = _Loop(cfg, backend, drange, positions, tfilter, sinks, seconds, plan.render_size)
         loop.threads = threads
         loop.convergence = convergence * (plan.render_size[0] / info.eye_width if plan.render_size else 1.0)
-        done = loop.run(_pairs_from(source, cfg, start, total, stack), start, total, progress, stop)
+        loop.history = deque(maxlen=warmup_frames(cfg)) if tfilter is not None else None
+        shown = (first, None if end is None else end - first) if shared else (0, total)
+        if segments is not None and kept == end:  # the block is there already (a retried Ray task)
+            log.info("segments %d-%d are complete already", segments[0], segments[1] - 1)
+            done = kept
+        else:
+            pairs = _pairs_from(source, cfg, warm, end, total, stack)
+            done = loop.run(pairs, warm, start, shown, progress, stop)
         t = time.perf_counter()
     seconds["encode"] += time.perf_counter() - t  # closing the videos flushes the encoders
-    if total is not None and done != total:
+    if not shared and total is not None and done != total:
         log.info("decoded %s; the container announced %d", plural(done, "frame"), total)
-    log.info("done: %s; %s", plural(done, "frame"), ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()))
-    return RunResult(plan.paths, done, seconds, drange, cfg.disparity.model, tuple(positions), kept)
+    log.info(
+        "done: %s; %s", plural(done - first, "frame"), ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items())
+    )
+    return RunResult(
+        plan.paths, done - first, seconds, drange, cfg.disparity.model, tuple(positions), kept - first
+    )
 
 
 class _Loop:
@@ -293,60 +377,86 @@ class _Loop:
         self.render_size = render_size  # display quilts: views synthesized at their tile size
         self.convergence = 0.0  # px at the views' size: zero-parallax disparity (HIT)
         self.threads = 1  # --threads: numba's pool in the writer thread
+        # (pair, raw disparity) of the last warmup_frames frames: the temporal filter is warmed
+        # up on them at each segment start
+        self.history: deque[tuple[StereoPair, Disparity]] | None = None
 
     def run(
         self,
         pairs: Iterator[StereoPair],
-        done: int,
-        total: int | None,
+        p: int,
+        start: int,
+        shown: tuple[int, int | None],
         progress: ProgressFn | None,
         stop: Event | None,
     ) -> int:
-        """Convert ``pairs`` (selection positions from ``done`` on); returns the frames done.
+        """Convert ``pairs`` (selection positions from ``p`` on; those before ``start`` only warm
+        the temporal filter up); returns the position after the last. ``shown``: ``(first,
+        count)``: progress reports ``p - first`` of ``count``.
 
         Stages overlap (:mod:`stereo2view.stages`): decoding runs ahead in a thread, the views and
         the sinks behind in another, disparity and the temporal filter (in frame order) here;
-        ``progress`` counts frames whose sinks are written."""
-        start = done
+        ``progress`` counts frames whose sinks are written (a segment is complete, and recorded,
+        once the writer thread has written its last frame)."""
+        first, count = shown
         if progress is not None:
-            progress(done, total)
-        reported = done
+            progress(start - first, count)
+        reported = start
 
         def report(upto: int) -> None:
             nonlocal reported
             while progress is not None and reported < upto:
                 reported += 1
-                progress(reported, total)
+                progress(reported - first, count)
 
         def timed_decode(s: float) -> None:
             self.seconds["decode"] += s
 
+        submitted = 0
         with prefetch(pairs, 2, timed_decode) as queued, OrderedWorker(2) as writer:
             for pair in queued:
                 if stop is not None and stop.is_set():
                     raise Cancelled(
-                        f"interrupted after {plural(start + writer.completed, 'frame')}; complete "
-                        "segments/frames kept (rerun with --resume to continue)"
+                        f"interrupted after {plural(start - first + writer.completed, 'frame')}; "
+                        "complete segments/frames kept (rerun with --resume to continue)"
                     )
-                disp = self.estimate(done, pair)
-                writer.submit(self.write, done, pair, disp)
-                done += 1
-                report(start + writer.completed)
-        report(done)
-        if done == 0:
+                if p < start:  # warm-up only: the temporal filter's history before a segment
+                    self.raw(pair)
+                else:
+                    disp = self.estimate(p, pair)
+                    writer.submit(self.write, p, pair, disp)
+                    submitted += 1
+                    report(start + writer.completed)
+                p += 1
+        report(start + submitted)
+        if submitted == 0:
             raise S2VError("no frames decoded (check --start/--frames/--step against the input)")
-        return done
+        return p
+
+    def raw(self, pair: StereoPair) -> Disparity:
+        """The backend's disparity of ``pair``, remembered for the temporal warm-up."""
+        t = time.perf_counter()
+        disp = self.backend.estimate(pair, self.drange)
+        if self.history is not None:
+            self.history.append((pair, disp))
+        self.seconds["disparity"] += time.perf_counter() - t
+        return disp
 
     def estimate(self, p: int, pair: StereoPair) -> Disparity | None:
         """Disparity (temporally filtered) of selection position ``p``; ``None`` when every sink
-        has it (then it is still estimated when it warms the temporal filter up)."""
-        t1 = time.perf_counter()
+        has it (then it is still estimated when it warms the temporal filter up). At a segment
+        start the filter restarts, warmed up on the frames before it (``history``)."""
         if self.tfilter is not None and p % self.cfg.resume.segment_frames == 0:
-            self.tfilter.reset()
+            t0 = time.perf_counter()
+            self.tfilter.reset()  # a segment start: the state depends on the frames before only
+            for hpair, hdisp in self.history or ():
+                self.tfilter(hpair, hdisp)
+            self.seconds["disparity"] += time.perf_counter() - t0
         skip = bool(self.sinks) and all(s.done(p) for s in self.sinks)
         if skip and self.tfilter is None:
             return None
-        disp = self.backend.estimate(pair, self.drange)
+        disp = self.raw(pair)
+        t1 = time.perf_counter()
         if self.tfilter is not None:
             disp = self.tfilter(pair, disp)
         self.seconds["disparity"] += time.perf_counter() - t1

@@ -35,10 +35,12 @@ __all__ = ["settings_hash", "open_sinks", "VideoSink", "ImageSink", "ExrSink", "
 def settings_hash(cfg: PipelineConfig, info: SourceInfo, extra: str = "") -> str:
     """sha256 (16 hex) of everything that shapes the output frames: the whole config but the
     ``resume`` flag, the input files' sizes, the source description, the package version and
-    ``extra``. Give ``cfg`` with its resolved range (the one ``--range auto`` chose): the
-    settings are compared, not the flags that led to them."""
+    ``extra`` (not ``--segment``, the runtime settings or previews). Give ``cfg`` with its
+    resolved range (the one ``--range auto`` chose): the settings are compared, not the flags that
+    led to them."""
     d = dataclasses.asdict(cfg)
     d["resume"].pop("resume", None)
+    d["resume"].pop("segment", None)  # which block a job computes does not change the frames
     d.pop("runtime", None)  # threads do not change the outputs
     rng = cfg.disparity.range
     d["disparity"]["range"] = None if rng is None else [float(rng.dmin), float(rng.dmax)]
@@ -76,7 +78,13 @@ class VideoSink(_Base):
     complete segments for ``--resume``."""
 
     def __init__(
-        self, stream: Stream, info: SourceInfo, size: tuple[int, int], cfg: PipelineConfig, fingerprint: str
+        self,
+        stream: Stream,
+        info: SourceInfo,
+        size: tuple[int, int],
+        cfg: PipelineConfig,
+        fingerprint: str,
+        shared: bool = False,
     ):
         self.stream = stream
         self.video = SegmentedVideo(
@@ -88,6 +96,7 @@ class VideoSink(_Base):
             cfg.resume.resume,
             codec=stream.codec,
             stereo=stream.stereo,
+            shared=shared,
         )
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -116,12 +125,13 @@ class ImageSink(_Base):
         size: tuple[int, int],
         cfg: PipelineConfig,
         fingerprint: str,
+        shared: bool = False,
     ):
         self.stream, self.plan, self.info, self.size = stream, plan, info, size
         self.state = None
         if stream.kind == "sequence":
             _mkdir(stream.path)
-            self.state = FrameFolderState(stream.path, fingerprint, cfg.resume.resume)
+            self.state = FrameFolderState(stream.path, fingerprint, cfg.resume.resume, shared)
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None and self.state is not None:
@@ -151,11 +161,13 @@ class ExrSink(_Base):
 
     stage = "export"
 
-    def __init__(self, plan: OutputPlan, cfg: PipelineConfig, info: SourceInfo, fingerprint: str):
+    def __init__(
+        self, plan: OutputPlan, cfg: PipelineConfig, info: SourceInfo, fingerprint: str, shared: bool = False
+    ):
         assert plan.exr_dir is not None
         self.dir, self.plan, self.cfg, self.info = plan.exr_dir, plan, cfg, info
         _mkdir(self.dir)
-        self.state = FrameFolderState(self.dir, fingerprint, cfg.resume.resume)
+        self.state = FrameFolderState(self.dir, fingerprint, cfg.resume.resume, shared)
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
@@ -226,9 +238,12 @@ def open_sinks(
     info: SourceInfo,
     fingerprint: str,
     n_views: int,
+    shared: bool = False,
 ) -> list[Sink]:
     """One entered sink per output of ``plan`` (streams, then EXRs, then previews); ``stack``
-    closes them (finishing on success, discarding the unfinished on an exception)."""
+    closes them (finishing on success, discarding the unfinished on an exception). ``shared``:
+    this process writes some segments of outputs other processes write too (``--segment``, Ray
+    workers): nothing is joined or cleaned up at the end (``stereo2view join`` does it)."""
     sinks: list[Sink] = []
 
     def add(sink: Sink) -> None:
@@ -238,11 +253,11 @@ def open_sinks(
     for s in plan.streams:
         size = s.frame_size(info, n_views)
         if s.kind == "video":
-            add(VideoSink(s, info, size, cfg, fingerprint))
+            add(VideoSink(s, info, size, cfg, fingerprint, shared))
         else:
-            add(ImageSink(s, plan, info, size, cfg, fingerprint))
+            add(ImageSink(s, plan, info, size, cfg, fingerprint, shared))
     if plan.exr_dir is not None:
-        add(ExrSink(plan, cfg, info, fingerprint))
+        add(ExrSink(plan, cfg, info, fingerprint, shared))
     if plan.preview_dir is not None:
         add(PreviewSink(plan, cfg, info.frame_count))
     return sinks
