@@ -412,14 +412,15 @@ class _Loop:
         def timed_decode(s: float) -> None:
             self.seconds["decode"] += s
 
-        submitted = 0
+        submitted, stopped = 0, False
         with prefetch(pairs, 2, timed_decode) as queued, OrderedWorker(2) as writer:
             for pair in queued:
                 if stop is not None and stop.is_set():
-                    raise Cancelled(
-                        f"interrupted after {plural(start - first + writer.completed, 'frame')}; "
-                        "complete segments/frames kept (rerun with --resume to continue)"
-                    )
+                    # the frame being written finishes (closing its segment if it was the last);
+                    # the frames queued behind it are dropped
+                    writer.abort()
+                    stopped = True
+                    break
                 if p < start:  # warm-up only: the temporal filter's history before a segment
                     self.raw(pair)
                 else:
@@ -428,6 +429,11 @@ class _Loop:
                     submitted += 1
                     report(start + writer.completed)
                 p += 1
+        if stopped:  # counted once the writer has stopped: the frames really written
+            raise Cancelled(
+                f"interrupted after {plural(start - first + writer.completed, 'frame')}; "
+                "complete segments/frames kept (rerun with --resume to continue)"
+            )
         report(start + submitted)
         if submitted == 0:
             raise S2VError("no frames decoded (check --start/--frames/--step against the input)")

@@ -126,6 +126,8 @@ def test_pipeline_stop_event_removes_unfinished_video(media, tmp_path):
         if done == 2:
             stop.set()
 
-    with pytest.raises(Cancelled, match="after 2 frame"):
+    with pytest.raises(Cancelled, match=r"after \d+ frames") as e:
         run(cfg, progress=progress, stop=stop)
+    # the writer thread finishes what it was writing when the stop came (the count says it)
+    assert int(str(e.value).split("after ")[1].split()[0]) >= 2
     assert list(tmp_path.iterdir()) == []
