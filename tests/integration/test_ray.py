@@ -52,18 +52,28 @@ def _kill_one_writer(parts: Path, killed: list[int], done: threading.Event) -> N
 
 
 def test_ray_worker_killed_mid_segment_is_redone(clip, reference, tmp_path, caplog):  # noqa: F811
-    out = tmp_path / "out.mp4"
-    killed: list[int] = []
-    done = threading.Event()
-    watcher = threading.Thread(target=_kill_one_writer, args=(out.with_name("out.mp4.parts"), killed, done))
-    watcher.start()
-    try:
-        with caplog.at_level("WARNING", logger="stereo2view.executor"):
-            result = run_ray(_cfg(clip, out), workers=2)
-    finally:
-        done.set()
-        watcher.join()
-    assert killed, "no worker was caught writing a segment"
+    # The watcher has to see a segment's temporary file in the short time it exists; on a loaded
+    # machine it can miss it, so the run is repeated (up to 3 times) until a worker was killed.
+    for attempt in range(3):
+        out = tmp_path / f"try{attempt}" / "out.mp4"
+        out.parent.mkdir()
+        killed: list[int] = []
+        done = threading.Event()
+        watcher = threading.Thread(
+            target=_kill_one_writer, args=(out.with_name("out.mp4.parts"), killed, done)
+        )
+        watcher.start()
+        caplog.clear()
+        try:
+            with caplog.at_level("WARNING", logger="stereo2view.executor"):
+                result = run_ray(_cfg(clip, out), workers=2)
+        finally:
+            done.set()
+            watcher.join()
+        assert result.frames == FRAMES and _packets(out) == _packets(reference)  # killed or not
+        if killed:
+            break
+    assert killed, "no worker was caught writing a segment in 3 runs"
     assert f"segment {killed[0]}: worker lost" in caplog.text
     assert result.frames == FRAMES
     assert _probe(out)["frames"] == FRAMES  # complete, no frame twice
