@@ -14,11 +14,9 @@ Convention: ``d = x_L - x_R`` in px, referenced to the left view; ``inf`` = unkn
 from __future__ import annotations
 
 import logging
-import math
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -107,51 +105,21 @@ def write_sbs_video(
 
     With ``audio``, a stereo 440/660 Hz AAC tone of the clip's length is muxed in.
     ``stereo_mode`` sets the Matroska ``stereo_mode`` tag (e.g. ``left_right``) for ``.mkv``.
+    One writer for generated media: :func:`stereo2view.synthetic.write_test_video`.
     """
-    import av
+    from .synthetic import write_test_video
 
-    path = Path(path)
-    frames = list(frames)
-    if not frames:
-        raise S2VError("no frames to write")
-    h, w = frames[0].shape[:2]
-    container = av.open(str(path), "w")
-    try:
-        vs = container.add_stream(codec, rate=fps)
-        vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"  # type: ignore[union-attr]
-        if codec == "libx264":
-            vs.options = {"crf": str(crf), "preset": "veryfast"}
-        if stereo_mode:
-            vs.metadata["stereo_mode"] = stereo_mode
-        a_s = None
-        if audio:
-            a_s = container.add_stream("aac", rate=48000)
-            a_s.layout = "stereo"
-        for i, f in enumerate(frames):
-            vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")
-            vf.pts = i
-            vf.time_base = Fraction(1, fps)
-            for pkt in vs.encode(vf):  # type: ignore[arg-type, union-attr]
-                container.mux(pkt)
-        for pkt in vs.encode():  # type: ignore[union-attr]
-            container.mux(pkt)
-        if a_s is not None:
-            rate, n = 48000, int(48000 * len(frames) / fps)
-            t = np.arange(n) / rate
-            wave = np.stack([np.sin(2 * math.pi * 440 * t), np.sin(2 * math.pi * 660 * t)]) * 0.2
-            wave = wave.astype(np.float32)
-            step = 1024
-            for k in range(0, n, step):
-                chunk = np.ascontiguousarray(wave[:, k : k + step])
-                af = av.AudioFrame.from_ndarray(chunk, format="fltp", layout="stereo")
-                af.sample_rate, af.pts, af.time_base = rate, k, Fraction(1, rate)
-                for pkt in a_s.encode(af):
-                    container.mux(pkt)
-            for pkt in a_s.encode():
-                container.mux(pkt)
-    finally:
-        container.close()
-    return path
+    return write_test_video(
+        path,
+        list(frames),
+        fps,
+        audio=audio,
+        codec=codec,
+        crf=crf,
+        stream_metadata={"stereo_mode": stereo_mode} if stereo_mode else None,
+        tones=(440.0, 660.0),
+        amplitude=0.2,
+    )
 
 
 def _pan_windows(n: int, full_w: int, width: int, shift: int) -> np.ndarray:

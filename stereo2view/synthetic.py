@@ -293,47 +293,57 @@ def moving_layers_sequence(
 
 def write_test_video(
     path: str | os.PathLike[str],
-    frames: np.ndarray | list[np.ndarray],
+    frames: np.ndarray | Sequence[np.ndarray],
     fps: int | Fraction = 24,
     audio: bool = False,
     sample_rate: int = 48000,
     stream_metadata: dict[str, str] | None = None,
     codec: str = "libx264",
+    crf: int | None = None,
+    tones: tuple[float, ...] = (440.0,),
+    amplitude: float = 0.3,
 ) -> Path:
-    """Encode ``frames`` (each ``(H, W, 3)`` float32 in [0, 1], even ``H`` and ``W``) to ``path``
-    (format by extension), optionally with a 440 Hz stereo sine AAC track as long as the video.
+    """Encode ``frames`` (each ``(H, W, 3)``: uint8, or float32 in [0, 1]; even ``H`` and ``W``) to
+    ``path`` (format by extension), optionally with a stereo sine AAC track as long as the video
+    (channel ``i`` plays ``tones[i % len(tones)]`` Hz at ``amplitude``).
 
-    ``stream_metadata`` are video stream tags (e.g. ``{"stereo_mode": "left_right"}`` for mkv).
-    Written directly (not atomically): test helper only.
+    ``stream_metadata`` are video stream tags (e.g. ``{"stereo_mode": "left_right"}`` for mkv);
+    ``crf`` sets x264's quality (with the ``veryfast`` preset). Written directly (not atomically):
+    for generated samples and tests only.
     """
     p = Path(path)
     frames = list(frames)
+    if not frames:
+        raise S2VError("no frames to write")
     h, w = frames[0].shape[:2]
     with av.open(str(p), mode="w") as out:
         vs = out.add_stream(codec, rate=fps)
-        vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"
+        vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"  # type: ignore[union-attr]
+        if crf is not None and codec == "libx264":
+            vs.options = {"crf": str(crf), "preset": "veryfast"}  # type: ignore[union-attr]
         for k, v in (stream_metadata or {}).items():
             vs.metadata[k] = v
         ast = None
         if audio:
             ast = out.add_stream("aac", rate=sample_rate)
-            ast.layout = "stereo"
+            ast.layout = "stereo"  # type: ignore[union-attr]
         for img in frames:
-            u8 = (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
-            for pkt in vs.encode(av.VideoFrame.from_ndarray(u8, format="rgb24")):
+            u8 = img if img.dtype == np.uint8 else (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+            for pkt in vs.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(u8), format="rgb24")):  # type: ignore[union-attr]
                 out.mux(pkt)
-        for pkt in vs.encode():
+        for pkt in vs.encode():  # type: ignore[union-attr]
             out.mux(pkt)
         if ast is not None:
             n = int(round(len(frames) / float(fps) * sample_rate))
             t = np.arange(n) / sample_rate
-            tone = (0.3 * np.sin(2 * np.pi * 440.0 * t)).astype(np.float32)
+            wave = np.stack([amplitude * np.sin(2 * np.pi * tones[c % len(tones)] * t) for c in range(2)])
+            wave = wave.astype(np.float32)  # (2, n) planar
             for i in range(0, n, 1024):
-                chunk = np.ascontiguousarray(np.stack([tone[i : i + 1024]] * 2))  # (2, n) planar
+                chunk = np.ascontiguousarray(wave[:, i : i + 1024])
                 af = av.AudioFrame.from_ndarray(chunk, format="fltp", layout="stereo")
                 af.sample_rate, af.pts = sample_rate, i
-                for pkt in ast.encode(af):
+                for pkt in ast.encode(af):  # type: ignore[union-attr]
                     out.mux(pkt)
-            for pkt in ast.encode():
+            for pkt in ast.encode():  # type: ignore[union-attr]
                 out.mux(pkt)
     return p
