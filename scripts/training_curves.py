@@ -71,9 +71,16 @@ def full_model(run: Path, out: Path) -> None:
     if dev.exists():
         lines = [json.loads(x) for x in dev.read_text().splitlines() if x.strip()]
         keys = sorted({k for x in lines for k in x["results"] if "/learned/plain" in k})
-        for k in keys:
-            pts = [(x["step"], x["results"][k]["bad2"]) for x in lines if k in x["results"]]
-            axes[2].plot(*zip(*pts, strict=True), "o-", label=k.split("/")[0])
+        for variant, style in (("convex", "o-"), ("fill", "s--")):
+            for k in keys:
+                pts = [
+                    (x["step"], x["results"][k]["bad2"])
+                    for x in lines
+                    if k in x["results"] and x.get("upsampling", "convex") == variant
+                ]
+                if pts:
+                    name = k.split("/")[0] + ("" if variant == "convex" else ", stage 1 filled")
+                    axes[2].plot(*zip(*pts, strict=True), style, label=name)
         axes[2].legend(fontsize=7)
     axes[2].set_title("dev transfer check: dense bad-2 all px (%)")
     axes[2].set_xlabel("step")
