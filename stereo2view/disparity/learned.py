@@ -175,6 +175,14 @@ class LearnedBackend:
         self.net.completion.keep_semidense = keep_semidense
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
+    def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """Stage-1 float32 features of both padded views: the folded bf16 copy when ``fused``."""
+        s1 = self.net.stage1
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
+            fl = s1._extract_fused(lt) if fused else s1.extract(lt)
+            fr = s1._extract_fused(rt) if fused else s1.extract(rt)
+        return fl.float(), fr.float()
+
     @torch.inference_mode()
     def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
         """One strip: ``(h, W, 3)`` images -> input-scale ``(h, W)`` tensors of both views."""
@@ -185,10 +193,7 @@ class LearnedBackend:
         kmin, kmax = candidate_range(drange.dmin, drange.dmax)
         s1 = self.net.stage1
         fused = self.bf16 and self.device.type == "cpu"
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
-            fl = s1._extract_fused(lt) if fused else s1.extract(lt)
-            fr = s1._extract_fused(rt) if fused else s1.extract(rt)
-        fl, fr = fl.float(), fr.float()
+        fl, fr = self._features(lt, rt, fused)
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
             out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused)
@@ -273,11 +278,8 @@ class SgbmCompletedBackend(LearnedBackend):
         div = self.net.divisor
         lt = _to_tensor(left, div).to(self.device)
         rt = _to_tensor(right, div).to(self.device)
-        s1 = self.net.stage1
         fused = self.bf16 and self.device.type == "cpu"
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
-            fl = (s1._extract_fused(lt) if fused else s1.extract(lt)).float()
-            fr = (s1._extract_fused(rt) if fused else s1.extract(rt)).float()
+        fl, fr = self._features(lt, rt, fused)
         sg = self.sgbm.estimate(StereoPair(left, right), drange)
         hp, wp = lt.shape[-2:]
 

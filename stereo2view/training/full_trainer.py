@@ -28,7 +28,7 @@ import torch.nn.functional as F
 
 from ..disparity.model.full import FullNet
 from ..disparity.model.semidense import candidate_range
-from .data import Batch, SceneStream, make_batch
+from .data import Batch, SceneStream, make_batch, scene_loader
 from .losses import stage1_loss, to_feature_scale
 from .scenes import SceneConfig
 from .textures import TexturePool, find_texture_root, permissive_texture_files
@@ -187,14 +187,7 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
     ]
     del val_pool
     stream = SceneStream(cfg.seed, step, cfg.batch_size, scene_cfg, texture_files=files, ranges=cfg.ranges)
-    loader = torch.utils.data.DataLoader(
-        stream,
-        batch_size=None,
-        num_workers=cfg.workers,
-        prefetch_factor=4 if cfg.workers else None,
-        persistent_workers=bool(cfg.workers),
-        multiprocessing_context="spawn" if cfg.workers else None,
-    )
+    loader = scene_loader(stream, cfg.workers)
 
     def save() -> None:
         tmp = ckpt_path.with_suffix(".tmp")

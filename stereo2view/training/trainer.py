@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ..disparity.model.semidense import SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
-from .data import Batch, SceneStream, make_batch
+from .data import Batch, SceneStream, make_batch, scene_loader
 from .losses import stage1_loss, to_feature_scale
 from .scenes import SceneConfig
 from .textures import TexturePool
@@ -152,14 +152,7 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
     ]
     del val_rng_pool
     stream = SceneStream(cfg.seed, step, cfg.batch_size, scene_cfg, range_limit=cfg.range_limit)
-    loader = torch.utils.data.DataLoader(
-        stream,
-        batch_size=None,
-        num_workers=cfg.workers,
-        prefetch_factor=4 if cfg.workers else None,
-        persistent_workers=bool(cfg.workers),
-        multiprocessing_context="spawn" if cfg.workers else None,
-    )
+    loader = scene_loader(stream, cfg.workers)
 
     def save() -> None:
         tmp = ckpt_path.with_suffix(".tmp")
