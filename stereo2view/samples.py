@@ -111,7 +111,7 @@ def write_sbs_video(
 
     return write_test_video(
         path,
-        list(frames),
+        frames,
         fps,
         audio=audio,
         codec=codec,

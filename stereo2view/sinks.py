@@ -202,16 +202,18 @@ class ExrSink(_Base):
 
 
 class PreviewSink(_Base):
-    """``--preview``: PNGs of :func:`stereo2view.preview.frame_previews` for the first processed
-    frame and every ``every``-th after it, ``<name>.<frame:06d>.<kind>.png`` (kind: disparity,
+    """``--preview``: PNGs of :func:`stereo2view.preview.frame_previews` for selection positions
+    0, ``every``, ``2 * every``..., ``<name>.<frame:06d>.<kind>.png`` (kind: disparity,
     confidence, mask, views, sheet). Default ``every``: about 5 previews over a known frame count
-    (each frame when there are at most 5), else every 250th frame. Nothing to resume."""
+    (each frame when there are at most 5), else every 250th frame. Positions count from the
+    selection's start, not from a segment's, so ``--segment``/Ray runs preview the same frames as
+    one process. Nothing to resume."""
 
     stage = "export"
 
     def __init__(self, plan: OutputPlan, cfg: PipelineConfig, total: int | None):
         assert plan.preview_dir is not None
-        self.dir, self.names, self.count = plan.preview_dir, plan.names, 0
+        self.dir, self.names = plan.preview_dir, plan.names
         self.every = cfg.output.preview_every or (max(1, -(-total // 5)) if total else 250)
 
     def __enter__(self) -> PreviewSink:
@@ -222,8 +224,7 @@ class PreviewSink(_Base):
         return True
 
     def write(self, p: int, frame: Frame) -> None:
-        k, self.count = self.count, self.count + 1
-        if k % self.every:
+        if p % self.every:
             return
         for kind, img in frame_previews(frame.pair, frame.disparity, frame.views).items():
             assert self.names is not None

@@ -20,8 +20,9 @@ are a separate generator: randomised on the fly for learning, owned by the train
 
 from __future__ import annotations
 
+import itertools
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -293,7 +294,7 @@ def moving_layers_sequence(
 
 def write_test_video(
     path: str | os.PathLike[str],
-    frames: np.ndarray | Sequence[np.ndarray],
+    frames: np.ndarray | Iterable[np.ndarray],
     fps: int | Fraction = 24,
     audio: bool = False,
     sample_rate: int = 48000,
@@ -308,14 +309,17 @@ def write_test_video(
     (channel ``i`` plays ``tones[i % len(tones)]`` Hz at ``amplitude``).
 
     ``stream_metadata`` are video stream tags (e.g. ``{"stereo_mode": "left_right"}`` for mkv);
-    ``crf`` sets x264's quality (with the ``veryfast`` preset). Written directly (not atomically):
+    ``crf`` sets x264's quality (with the ``veryfast`` preset). ``frames`` is consumed once, frame
+    by frame (a generator keeps a long clip out of memory). Written directly (not atomically):
     for generated samples and tests only.
     """
     p = Path(path)
-    frames = list(frames)
-    if not frames:
+    it = iter(frames)
+    first = next(it, None)
+    if first is None:
         raise S2VError("no frames to write")
-    h, w = frames[0].shape[:2]
+    h, w = first.shape[:2]
+    count = 0
     with av.open(str(p), mode="w") as out:
         vs = out.add_stream(codec, rate=fps)
         vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"  # type: ignore[union-attr]
@@ -327,14 +331,15 @@ def write_test_video(
         if audio:
             ast = out.add_stream("aac", rate=sample_rate)
             ast.layout = "stereo"  # type: ignore[union-attr]
-        for img in frames:
+        for img in itertools.chain([first], it):
+            count += 1
             u8 = img if img.dtype == np.uint8 else (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
             for pkt in vs.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(u8), format="rgb24")):  # type: ignore[union-attr]
                 out.mux(pkt)
         for pkt in vs.encode():  # type: ignore[union-attr]
             out.mux(pkt)
         if ast is not None:
-            n = int(round(len(frames) / float(fps) * sample_rate))
+            n = int(round(count / float(fps) * sample_rate))
             t = np.arange(n) / sample_rate
             wave = np.stack([amplitude * np.sin(2 * np.pi * tones[c % len(tones)] * t) for c in range(2)])
             wave = wave.astype(np.float32)  # (2, n) planar

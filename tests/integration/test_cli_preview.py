@@ -37,3 +37,18 @@ def test_preview_beside_a_single_output_file(media, cli, tmp_path):
     assert r.rc == 0, r.stderr
     assert target.is_file()
     assert len(list((tmp_path / "new_preview").glob("new.000000.*.png"))) == len(KINDS)
+
+
+def test_segment_jobs_preview_the_frames_of_one_run(media, cli, tmp_path):
+    """Preview positions count from the selection's start, not a segment's: two ``--segment``
+    jobs preview exactly the frames one run previews."""
+    args = (media["sbs_video"], *RANGE, "--export", "disparity", "--preview-every", "4")
+    one = tmp_path / "one"
+    assert cli(*args, "-o", one, "-q").rc == 0
+    split = tmp_path / "split"
+    for k in (1, 2):
+        r = cli(*args, "--segment-frames", "3", "--segment", f"{k}/2", "-o", split, "-q")
+        assert r.rc == 0, r.stderr
+    names = sorted(p.name for p in (one / "preview").glob("*.sheet.png"))
+    assert names == [f"scene_SBS.{i:06d}.sheet.png" for i in range(0, N_FRAMES, 4)]
+    assert sorted(p.name for p in (split / "preview").glob("*.sheet.png")) == names
