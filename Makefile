@@ -37,6 +37,12 @@ lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m mypy
+	@# cli/ is installed as stereo2view.cli (package-dir), a layout mypy cannot map: check it in a
+	@# tree of links that has the installed layout
+	rm -rf .mypy_cache/cli_tree && mkdir -p .mypy_cache/cli_tree/stereo2view
+	ln -s $(CURDIR)/stereo2view/* $(CURDIR)/.mypy_cache/cli_tree/stereo2view/
+	ln -s $(CURDIR)/cli $(CURDIR)/.mypy_cache/cli_tree/stereo2view/cli
+	cd .mypy_cache/cli_tree && $(CURDIR)/$(BIN)/python -m mypy --config-file $(CURDIR)/pyproject.toml -p stereo2view.cli
 
 # docs/images/*.png and docs/gallery.md, regenerated from the embedded sample and ../shared dev data
 # (skipped when absent); rerun after the backends or their weights change.

@@ -8,6 +8,8 @@ import sys
 import threading
 from pathlib import Path
 
+import numpy as np
+
 from .._text import plural
 from ..analysis import AnalysisOptions, analyze, plot_report
 from ..config import LAYOUTS
@@ -149,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     png, js = folder / f"{stem}_analyze.png", folder / f"{stem}_analyze.json"
     data = report.to_dict()
     data["plot"] = str(png)
-    write_image(png, plot_report(report).astype("float32") / 255.0, "uint8")
+    write_image(png, plot_report(report).astype("float32") / 255.0, np.uint8)
     tmp = js.with_name(f".{js.name}.part")
     tmp.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
     tmp.replace(js)

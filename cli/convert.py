@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Sequence
 from contextlib import contextmanager
+from typing import Any
 
 from .._text import plural
 from ..config import DEFAULT_RANGE_TEXT, DEFAULT_VIEWS, SETTINGS, build_config, stage_titles
@@ -160,7 +161,8 @@ class _Progress:
     ``every_frames`` frames of an unknown one), so logs do not fill with redrawn bars."""
 
     def __init__(self, enabled: bool, tty: bool | None = None, every_pct: int = 10, every_frames: int = 100):
-        self.enabled, self.bar = enabled, None
+        self.enabled = enabled
+        self.bar: Any = None  # a tqdm bar once the first frame is reported
         self.tty = sys.stderr.isatty() if tty is None else tty
         self.every_pct, self.every_frames = every_pct, every_frames
         self._last_step, self._t0 = -1, 0.0
