@@ -1,14 +1,15 @@
 """``--executor ray``: the segments of one conversion computed by Ray workers.
 
 The driver (this process) decides once what every worker must agree on (the search range, the
-output plan: :func:`stereo2view.pipeline.prepare`), then hands the segments of
-``segment_frames`` frames to a pool of Ray actors. Each actor loads the disparity model once and
-computes one segment per call with :func:`stereo2view.pipeline.run` (``segments=(k, k + 1)``):
-the same code, warm-up and atomic writes as a ``--segment K/N`` job, so the result equals a
-single-process run. A segment whose worker fails or is lost (killed, out of memory, node gone) is
-given to a fresh actor, up to :data:`ATTEMPTS` times; its partial files only ever had temporary
-names and a complete segment is never written twice (workers skip what is already recorded).
-When every segment is there the driver joins the outputs (:func:`stereo2view.io.segments.join_output`).
+convergence and view positions, the output plan: :func:`stereo2view.pipeline.prepare`), then
+hands the segments of ``segment_frames`` frames to a pool of Ray actors. Each actor loads the
+disparity model once and computes one segment per call with :func:`stereo2view.pipeline.run`
+(``segments=(k, k + 1)``, ``settled``: nothing is sampled again): the same code, warm-up and
+atomic writes as a ``--segment K/N`` job, so the result equals a single-process run. A segment
+whose worker fails or is lost (killed, out of memory, node gone) is given to a fresh actor, up to
+:data:`ATTEMPTS` times; its partial files only ever had temporary names and a complete segment is
+never written twice (workers skip what is already recorded). When every segment is there the
+driver joins the outputs (:func:`stereo2view.io.segments.join_output`).
 
 Inputs and outputs must be on storage every worker sees under the same path (one machine, NFS,
 a cluster file system); docs/usage.md describes a cluster set-up. Ray is an optional dependency
@@ -29,7 +30,7 @@ from ._text import plural
 from .config import PipelineConfig
 from .errors import Cancelled, S2VError
 from .io.segments import FOLDER_MANIFEST, join_output, parts_dir, segment_count
-from .pipeline import RunResult, prepare
+from .pipeline import RunResult, Settled, prepare
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +53,10 @@ def _import_ray():
 class _Worker:
     """One Ray actor: the model loaded once, then one segment per :meth:`segment` call."""
 
-    def __init__(self, cfg: PipelineConfig) -> None:
+    def __init__(self, cfg: PipelineConfig, settled: Settled) -> None:
         from .pipeline import _backend
 
-        self.cfg = cfg
+        self.cfg, self.settled = cfg, settled
         self.backend = _backend(cfg)
 
     def pid(self) -> int:
@@ -67,7 +68,7 @@ class _Worker:
         """Compute segment ``k``; returns ``(k, frames written, seconds per stage)``."""
         from .pipeline import run
 
-        r = run(self.cfg, segments=(k, k + 1), backend=self.backend)
+        r = run(self.cfg, segments=(k, k + 1), backend=self.backend, settled=self.settled)
         return k, r.frames - r.kept, r.seconds
 
 
@@ -106,7 +107,7 @@ def run_ray(
     the segments in flight are abandoned (complete ones stay, ``--resume`` continues)."""
     ray = _import_ray()
     t0 = time.perf_counter()
-    cfg, info, plan = prepare(cfg)
+    settled, info, plan = prepare(cfg)
     total, seg = info.frame_count, cfg.resume.segment_frames
     if total is None:
         raise S2VError("--executor ray needs a known frame count; give --frames")
@@ -134,7 +135,7 @@ def run_ray(
             seg,
             t_up,
         )
-        seconds = _schedule(ray, cfg, total, seg, n_workers, threads, progress, stop)
+        seconds = _schedule(ray, cfg, settled, total, seg, n_workers, threads, progress, stop)
         for path in _joinable(plan):
             join_output(path)
     finally:
@@ -142,8 +143,8 @@ def run_ray(
             ray.shutdown()
     seconds["wall"] = time.perf_counter() - t0
     seconds["ray_startup"] = t_up
-    assert cfg.disparity.range is not None  # resolved by prepare()
-    return RunResult(plan.paths, total, seconds, cfg.disparity.range, cfg.disparity.model, ())
+    positions = settled.views[0] if settled.views is not None else ()
+    return RunResult(plan.paths, total, seconds, settled.range, cfg.disparity.model, positions)
 
 
 def _joinable(plan) -> list:
@@ -154,6 +155,7 @@ def _joinable(plan) -> list:
 def _schedule(
     ray: Any,
     cfg: PipelineConfig,
+    settled: Settled,
     total: int,
     seg: int,
     n_workers: int,
@@ -166,7 +168,7 @@ def _schedule(
     actor_cls = ray.remote(num_cpus=threads, max_restarts=0)(_Worker)
     todo = list(range(segment_count(total, seg)))
     tries = dict.fromkeys(todo, 0)
-    idle = [actor_cls.remote(cfg) for _ in range(n_workers)]
+    idle = [actor_cls.remote(cfg, settled) for _ in range(n_workers)]
     running: dict[Any, tuple[int, Any]] = {}  # task ref -> (segment, actor)
     seconds: dict[str, float] = {}
     done_frames = 0
@@ -200,7 +202,7 @@ def _schedule(
                             f"segment {k}: its worker was lost {ATTEMPTS} times; giving up"
                         ) from None
                     todo.insert(0, k)
-                    idle.append(actor_cls.remote(cfg))  # a fresh actor (the lost one cannot restart)
+                    idle.append(actor_cls.remote(cfg, settled))  # a fresh actor (the lost one cannot restart)
                     continue
                 idle.append(actor)
                 for name, v in secs.items():

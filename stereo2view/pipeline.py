@@ -49,7 +49,16 @@ from .types import Disparity, DisparityRange, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunResult", "run", "search_range", "check_stereo", "block_segments", "warmup_frames", "prepare"]
+__all__ = [
+    "RunResult",
+    "run",
+    "search_range",
+    "check_stereo",
+    "block_segments",
+    "warmup_frames",
+    "prepare",
+    "Settled",
+]
 
 ProgressFn = Callable[[int, "int | None"], None]
 STAGES = ("decode", "disparity", "synthesis", "encode", "export")
@@ -253,19 +262,55 @@ def _pairs_from(
         return iter(())
 
 
-def prepare(cfg: PipelineConfig) -> tuple[PipelineConfig, SourceInfo, OutputPlan]:
-    """What a driver decides once for all the workers of a distributed run: ``cfg`` with its
-    search range resolved (``--range auto`` estimated here, so every worker searches the same
-    range), the source description and the output plan. Checks like :func:`run` does."""
-    with cfg.input.open() as source:
-        info = source.info
-    plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
-    need = info.layout_source == "aspect ratio" or cfg.disparity.range is None
+@dataclass(frozen=True)
+class Settled:
+    """What the sampled frames decide for a run, made final: the search range (``--range auto``)
+    and, where views are written, ``views``: the view positions (after ``--max-parallax``) and the
+    convergence in px (``--convergence``, ``0.0`` when not given). :func:`prepare` settles them
+    once for all the workers of a distributed run."""
+
+    range: DisparityRange
+    views: tuple[tuple[float, ...], float] | None = None
+
+    def apply(self, cfg: PipelineConfig) -> PipelineConfig:
+        """``cfg`` with these values: what a run renders with and its resume guard hashes (the
+        outputs are planned, and named, from the ``cfg`` given)."""
+        cfg = dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=self.range))
+        if self.views is None:
+            return cfg
+        positions, convergence = self.views
+        return dataclasses.replace(
+            cfg, views=dataclasses.replace(cfg.views, positions=positions, convergence=convergence)
+        )
+
+
+def _settle(cfg: PipelineConfig, info: SourceInfo, plan: OutputPlan) -> Settled:
+    """The range, convergence and positions of ``cfg`` for this source and plan (:class:`Settled`),
+    from a few sampled pairs (:func:`_sample_pairs`) when one of them, or the 2D-input check
+    (:func:`check_stereo`), needs them."""
+    v = cfg.views
+    shaping = bool(plan.streams) and (v.convergence == "auto" or v.max_parallax is not None)
+    need = info.layout_source == "aspect ratio" or cfg.disparity.range is None or shaping
     samples = _sample_pairs(cfg, info) if need else None
     if samples is not None:
         check_stereo(info, samples)
     drange = search_range(cfg, info, samples)
-    return dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=drange)), info, plan
+    if not plan.streams:
+        return Settled(drange)
+    return Settled(drange, depth_controls(cfg, info, v.positions, samples or []))
+
+
+def prepare(cfg: PipelineConfig) -> tuple[Settled, SourceInfo, OutputPlan]:
+    """What a driver decides once for all the workers of a distributed run: the settings the
+    sampled frames decide (:class:`Settled`: the range ``--range auto`` estimates, the view
+    positions and convergence of ``--max-parallax`` / ``--convergence auto``), so every worker
+    searches the same range and renders the same views without sampling again (give them
+    ``run(cfg, ..., settled=...)``), the source description and the output plan. Checks like
+    :func:`run` does."""
+    with cfg.input.open() as source:
+        info = source.info
+    plan = plan_outputs(cfg, info, input_image_ext(cfg, info) if info.kind != "video" else ".png")
+    return _settle(cfg, info, plan), info, plan
 
 
 def run(
@@ -275,6 +320,7 @@ def run(
     *,
     segments: tuple[int, int] | None = None,
     backend: DisparityBackend | None = None,
+    settled: Settled | None = None,
 ) -> RunResult:
     """Run the whole job described by ``cfg``; returns what was written.
 
@@ -288,7 +334,9 @@ def run(
     :func:`block_segments`): their outputs are written beside other processes' (video segments in
     ``<output>.parts/``, frame files in their folders) and nothing is joined (``stereo2view join``);
     ``progress`` then counts the block's frames. ``backend``: a backend already loaded (Ray workers
-    load their model once); else it is created from ``cfg``.
+    load their model once); else it is created from ``cfg``. ``settled``: the range, convergence and
+    positions :func:`prepare` decided for ``cfg`` (the input checked there too): no frame is
+    sampled again (Ray workers).
     """
     backend = backend or _backend(cfg)  # imports torch for the learned backends, before the pools are set
     seconds = dict.fromkeys(STAGES, 0.0)
@@ -308,28 +356,16 @@ def run(
         if segments is not None:
             first = segments[0] * seg
             end = segments[1] * seg if total is None else min(segments[1] * seg, total)
-        guessed = info.layout_source == "aspect ratio"
-        v = cfg.views
-        shaping = bool(plan.streams) and (v.convergence == "auto" or v.max_parallax is not None)
-        need = guessed or cfg.disparity.range is None or shaping
-        samples = _sample_pairs(cfg, info) if need else None
-        if samples is not None:
-            check_stereo(info, samples)
-        drange = search_range(cfg, info, samples)
-        positions = cfg.views.positions if plan.streams else ()
-        convergence = 0.0
-        if plan.streams:
-            positions, convergence = depth_controls(cfg, info, positions, samples or [])
-            cfg = dataclasses.replace(
-                cfg, views=dataclasses.replace(cfg.views, positions=positions, convergence=convergence)
-            )
+        settled = settled or _settle(cfg, info, plan)
+        cfg = settled.apply(cfg)
+        drange = settled.range
+        positions, convergence = settled.views or ((), 0.0)
         tfilter = TemporalFilter(cfg.temporal) if cfg.temporal.active_for(info.kind) else None
         _log_plan(cfg, info, plan, drange, tfilter)
-        # sinks: the resume guard hashes the resolved settings, so "--range auto" and the range
+        # sinks: the resume guard hashes the settled settings, so "--range auto" and the range
         # it chose given explicitly are the same run
-        resolved = dataclasses.replace(cfg, disparity=dataclasses.replace(cfg.disparity, range=drange))
         shared = segments is not None
-        sinks = open_sinks(stack, plan, cfg, info, settings_hash(resolved, info), len(positions), shared)
+        sinks = open_sinks(stack, plan, cfg, info, settings_hash(cfg, info), len(positions), shared)
         kept = _first_missing(sinks, first, end) if cfg.resume.resume or shared else first
         # Work restarts at a segment boundary; the temporal filter is restarted there and warmed
         # up on the frames before it, in every run, so a resumed run, a --segment job or a Ray
