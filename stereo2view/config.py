@@ -72,6 +72,8 @@ EXPORTS = ("disparity", "confidence", "depth")
 TEMPORAL_MODES = ("auto", "on", "off")
 #: ``--executor`` choices (see :mod:`stereo2view.executor`).
 EXECUTORS = ("local", "ray")
+#: ``--ray-transfer`` choices: how Ray workers reach the input and the outputs.
+RAY_TRANSFERS = ("shared", "object-store")
 
 #: Video outputs are written in segments of this many frames (joined at the end; see --resume).
 DEFAULT_SEGMENT_FRAMES = 240
@@ -562,9 +564,16 @@ class RuntimeConfig(_Checked):
         None,
         kind="str",
         metavar="ADDRESS",
-        help="Ray cluster to use (e.g. auto, or ray://head:10001); outputs must be on storage the "
-        "workers share",
+        help="Ray cluster to use (e.g. auto, or ray://head:10001); input and outputs on storage the "
+        "workers share, unless --ray-transfer object-store",
         default_text="a local Ray instance started for the run",
+    )
+    ray_transfer: str = setting(
+        "shared",
+        choices=RAY_TRANSFERS,
+        help="how Ray workers reach the input and outputs: shared (the same paths on every node) or "
+        "object-store (each segment's input sent to its worker and its outputs back to this process, "
+        "which writes them: for workers without the shared storage)",
     )
     workers: int | None = setting(
         None,

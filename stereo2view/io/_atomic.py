@@ -74,3 +74,12 @@ def atomic_target(final: str | os.PathLike[str]) -> Iterator[Path]:
     if not tmp.exists():
         raise OutputError(f"writing {final} produced no file")
     commit(tmp, final)
+
+
+def write_bytes(final: str | os.PathLike[str], data: bytes | memoryview) -> None:
+    """Write ``data`` to ``final`` atomically (:func:`atomic_target`); ``OutputError`` on failure."""
+    with atomic_target(final) as tmp:
+        try:
+            tmp.write_bytes(data)
+        except OSError as e:
+            raise OutputError(f"cannot write {final}: {e.strerror or e}") from e

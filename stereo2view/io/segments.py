@@ -226,10 +226,17 @@ class SegmentedVideo:
             "frames": w.frames_written,
             "source_first": self.info.start + self._first * self.info.step,
         }
-        self.segments[self._k] = seg
-        _write_json(_sidecar(self.dir, self._k), seg)  # after the segment file is in place
-        self._save()
+        self.record(seg)
         log.debug("%s: segment %d complete (%d frames)", self.path.name, self._k, w.frames_written)
+
+    def record(self, seg: dict[str, Any]) -> None:
+        """Record segment ``seg`` (``index``, ``file``, ``first``, ``frames``, ``source_first``)
+        whose file is in place under its final name: its sidecar, then the manifest. The writer
+        does it as it closes a segment; the driver of ``--ray-transfer object-store`` for a
+        segment a worker computed elsewhere."""
+        self.segments[int(seg["index"])] = seg
+        _write_json(_sidecar(self.dir, int(seg["index"])), seg)  # after the segment file
+        self._save()
 
     def abort(self) -> None:
         """Drop the unfinished segment; complete ones stay for ``--resume`` (with none, the parts
