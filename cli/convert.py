@@ -260,6 +260,7 @@ def main(argv: Sequence[str]) -> int:
 
     stop = threading.Event()
     progress = _Progress(enabled=not args.quiet)
+    t0 = time.perf_counter()
     try:
         with _stop_on_sigint(stop):
             if cfg.runtime.executor == "ray":
@@ -280,7 +281,7 @@ def main(argv: Sequence[str]) -> int:
             file=sys.stderr,
         )
     if not args.quiet:
-        secs = sum(result.seconds.values())
+        secs = time.perf_counter() - t0  # wall time: the stages overlap, their sum is not the time taken
         print(
             f"{PROG}: {plural(result.frames, 'frame')} in {secs:.1f}s "
             f"(range {result.range}, {result.backend})"
