@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -30,7 +31,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--model", default="sgbm")
-    ap.add_argument("--preset", default=None)
+    ap.add_argument("--preset", default="comfort")
     ap.add_argument("--range", type=float, nargs=2, default=(-48, 48))
     ap.add_argument("--every", type=int, default=100)
     ap.add_argument("--work", type=Path, default=Path("/tmp/s2v_bench"))
@@ -58,6 +59,7 @@ def main() -> None:
                     "seconds": round(time.perf_counter() - t0, 1),
                 }
             )
+            print(json.dumps(samples[-1]), file=sys.stderr, flush=True)
 
     res = run(cfg, progress)
     wall = time.perf_counter() - t0
