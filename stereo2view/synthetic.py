@@ -12,7 +12,8 @@ RGB in ``[0, 1]``.
   accuracy checks at any size);
 * :func:`moving_layers_sequence`: a static camera on a slanted background with moving layers and
   sensor noise (temporal stability);
-* :func:`write_test_video`: frames (and a sine-tone AAC track) muxed into a video, not atomically.
+* :func:`write_test_video`: frames (and a sine-tone AAC track) muxed into a video, not atomically;
+  :func:`damage_video_packet` and :func:`truncate_video` break a copy of one (bad-frame tests).
 
 The training scenes (:mod:`stereo2view.training.scenes`, with :mod:`stereo2view.training.textures`)
 are a separate generator: randomised on the fly for learning, owned by the training code.
@@ -46,6 +47,8 @@ __all__ = [
     "DEFAULT_LAYERS",
     "moving_layers_sequence",
     "write_test_video",
+    "damage_video_packet",
+    "truncate_video",
 ]
 
 
@@ -303,15 +306,17 @@ def write_test_video(
     crf: int | None = None,
     tones: tuple[float, ...] = (440.0,),
     amplitude: float = 0.3,
+    gop: int | None = None,
 ) -> Path:
     """Encode ``frames`` (each ``(H, W, 3)``: uint8, or float32 in [0, 1]; even ``H`` and ``W``) to
     ``path`` (format by extension), optionally with a stereo sine AAC track as long as the video
     (channel ``i`` plays ``tones[i % len(tones)]`` Hz at ``amplitude``).
 
     ``stream_metadata`` are video stream tags (e.g. ``{"stereo_mode": "left_right"}`` for mkv);
-    ``crf`` sets x264's quality (with the ``veryfast`` preset). ``frames`` is consumed once, frame
-    by frame (a generator keeps a long clip out of memory). Written directly (not atomically):
-    for generated samples and tests only.
+    ``crf`` sets x264's quality (with the ``veryfast`` preset); ``gop``: frames per group of
+    pictures (1: every frame intra-coded, so damage to one packet stays in its frame). ``frames``
+    is consumed once, frame by frame (a generator keeps a long clip out of memory). Written
+    directly (not atomically): for generated samples and tests only.
     """
     p = Path(path)
     it = iter(frames)
@@ -325,6 +330,8 @@ def write_test_video(
         vs.width, vs.height, vs.pix_fmt = w, h, "yuv420p"  # type: ignore[union-attr]
         if crf is not None and codec == "libx264":
             vs.options = {"crf": str(crf), "preset": "veryfast"}  # type: ignore[union-attr]
+        if gop is not None:
+            vs.codec_context.gop_size = gop  # type: ignore[union-attr]
         for k, v in (stream_metadata or {}).items():
             vs.metadata[k] = v
         ast = None
@@ -352,3 +359,37 @@ def write_test_video(
             for pkt in ast.encode():  # type: ignore[union-attr]
                 out.mux(pkt)
     return p
+
+
+def _video_packets(path: Path) -> list[tuple[int, int]]:
+    """``(file offset, size)`` of each video packet with data, in file order."""
+    with av.open(str(path)) as c:
+        return [
+            (int(p.pos), int(p.size)) for p in c.demux(c.streams.video[0]) if p.size and p.pos is not None
+        ]
+
+
+def damage_video_packet(
+    src: str | os.PathLike[str], dst: str | os.PathLike[str], packet: int, keep: int = 4
+) -> Path:
+    """Copy ``src`` to ``dst`` with the data of video packet ``packet`` (file order) scrambled
+    after its first ``keep`` bytes (a start code kept, the decoder takes it for a picture and
+    fails on the rest). With an intra-only stream (``write_test_video(gop=1)``) that is exactly
+    one frame that does not decode."""
+    data = bytearray(Path(src).read_bytes())
+    pos, size = _video_packets(Path(src))[packet]
+    for k in range(pos + keep, pos + size):
+        data[k] = (data[k] * 7 + 13) & 0xFF
+    out = Path(dst)
+    out.write_bytes(bytes(data))
+    return out
+
+
+def truncate_video(src: str | os.PathLike[str], dst: str | os.PathLike[str], packet: int) -> Path:
+    """Copy ``src`` to ``dst`` cut in the middle of video packet ``packet`` (a download that
+    stopped; containers with their index at the front, such as AVI's header count, still announce
+    every frame)."""
+    pos, size = _video_packets(Path(src))[packet]
+    out = Path(dst)
+    out.write_bytes(Path(src).read_bytes()[: pos + size // 2])
+    return out

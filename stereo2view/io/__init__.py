@@ -9,3 +9,8 @@ Modules (imported on demand, so ``import stereo2view.io.layouts`` does not load 
 * :mod:`~stereo2view.io.exr`: ``write_disparity_exr``, ``read_exr``, ``depth_from_disparity``.
 * :mod:`~stereo2view.io.source`: ``open_stereo_source`` -> ``StereoSource`` of ``StereoPair``.
 """
+
+#: What a video reader does with a frame it cannot decode (``--on-bad-frame``): ``stop`` with an
+#: ``InputError`` naming the frame, or ``repeat`` the previous good frame in its place (see
+#: :class:`stereo2view.io.video.VideoReader`). Here, free of PyAV, so that the config can use it.
+BAD_FRAME_POLICIES = ("stop", "repeat")

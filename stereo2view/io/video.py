@@ -3,15 +3,33 @@
 Convention: frames in memory are ``(H, W, 3)`` float32 RGB in ``[0, 1]`` (8-bit sources / 255,
 >8-bit sources decoded as 16-bit RGB / 65535). ``width``/``height`` are the coded frame size;
 the sample aspect ratio is ignored (anamorphic files are not unsqueezed). Frames are numbered
-0, 1, 2... in presentation order as decoded; ``time`` is the presentation time in seconds.
+0, 1, 2... in presentation order by their place in the stream: a frame the decoder could not give
+keeps its number (see *Bad frames*); ``time`` is the presentation time in seconds.
 
 Reading never seeks: a frame span (``start``, ``count``, ``step``) is selected by decoding and
 skipping, which is exact for any file (including VFR and broken indexes) at the cost of decoding
 the skipped frames. Memory stays flat in the frame count.
+
+Bad frames: the stream is decoded packet by packet, so a corrupt packet does not end it. A frame
+is *bad* when its packet fails to decode, when the decoder flags it corrupt, or when it never
+comes out: the decoder outputs a later timestamp than that of a packet read before (decoder
+output is in presentation order and each frame carries its packet's timestamp, so B-frame
+reordering and variable frame rates are no gap; packets the container marks as discarded, outside
+an edit list, are not expected). The stream is *truncated* when it has fewer packets than the
+container's exact frame count (``frame_count_exact``). The reader's ``on_bad_frame`` policy
+(:data:`stereo2view.io.BAD_FRAME_POLICIES`) decides: ``stop`` raises ``InputError`` naming the
+frame and its time; ``repeat`` yields the previous good frame in its place (the first good one
+for bad frames at the very start) with the bad frame's index and time and ``repeated=True``, and
+logs a warning per frame; a truncated tail is filled the same way up to the announced count, with
+one warning for the whole tail. Bad frames outside the selected span are not errors (only logged
+at debug level). Errors the decoder conceals without flagging them (H.264 does for light damage)
+cannot be seen here.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import os
 import struct
@@ -24,7 +42,9 @@ from typing import NamedTuple
 import av
 import numpy as np
 
+from stereo2view._text import plural
 from stereo2view.errors import InputError, OutputError
+from stereo2view.io import BAD_FRAME_POLICIES
 from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
 from stereo2view.io.mux import STEREO_MODES, AudioCopier, ffmpeg_message, muxer_for
 
@@ -75,11 +95,19 @@ def is_video_path(path: str | os.PathLike[str]) -> bool:
 
 
 class VideoFrame(NamedTuple):
-    """One decoded frame: ``image`` ``(H, W, 3)`` float32 RGB, source ``index``, ``time`` in s."""
+    """One decoded frame: ``image`` ``(H, W, 3)`` float32 RGB, source ``index``, ``time`` in s;
+    ``repeated``: frame ``index`` was bad and ``image`` is the previous good frame's
+    (``on_bad_frame="repeat"``)."""
 
     image: np.ndarray
     index: int  # type: ignore[assignment]
     time: float | None
+    repeated: bool = False
+
+
+# Looking for the first frame gives up after this many packets once one has failed to decode (a
+# file whose stream does not decode at all), instead of reading all of it.
+_FIRST_FRAME_TRIES = 250
 
 
 def _open_input(path: Path) -> av.container.InputContainer:
@@ -132,10 +160,15 @@ class VideoReader:
 
     Iterating yields :class:`VideoFrame` for every frame; :meth:`frames` selects a span. Each
     iteration opens the file afresh, so a reader can be iterated more than once. Raises
-    ``InputError`` for a missing, unreadable or corrupt file.
+    ``InputError`` for a missing, unreadable or corrupt file. ``on_bad_frame``: ``stop`` or
+    ``repeat``, what the iteration does with a bad frame or a truncated stream (module doc, *Bad
+    frames*).
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], on_bad_frame: str = "stop") -> None:
+        if on_bad_frame not in BAD_FRAME_POLICIES:
+            raise ValueError(f"on_bad_frame must be one of {BAD_FRAME_POLICIES}, got {on_bad_frame!r}")
+        self.on_bad_frame = on_bad_frame
         self.path = Path(path)
         container = _open_input(self.path)
         try:
@@ -196,11 +229,22 @@ class VideoReader:
         return None
 
     def _first_frame(self, container: av.container.InputContainer, stream: av.VideoStream) -> av.VideoFrame:
+        """The first frame that decodes (packets that fail are passed over, as :meth:`frames`
+        does: a damaged first packet is the iteration's to report)."""
+        error = ""
         try:
-            for frame in container.decode(stream):
-                return frame
+            for k, packet in enumerate(container.demux(stream)):
+                try:
+                    for frame in packet.decode():
+                        return frame
+                except av.error.InvalidDataError as e:
+                    error = ffmpeg_message(e)
+                    if k >= _FIRST_FRAME_TRIES:
+                        break
         except (av.error.FFmpegError, OSError) as e:
             raise InputError(f"cannot decode video {self.path}: {ffmpeg_message(e)}") from e
+        if error:
+            raise InputError(f"cannot decode video {self.path}: {error}")
         raise InputError(f"{self.path}: no decodable video frames")
 
     def _to_rgb(self, frame: av.VideoFrame) -> np.ndarray:
@@ -213,32 +257,94 @@ class VideoReader:
         """Yield frames ``start, start + step, ...`` (at most ``count``), decoding every frame.
 
         A span past the end yields fewer frames (or none): check against ``frame_count``, which is
-        approximate. Raises ``InputError`` if decoding fails part way (no frame is dropped silently).
+        approximate unless ``frame_count_exact``. No frame is dropped silently: a bad frame in the
+        span, or a stream that ends before its exact count, raises ``InputError`` naming the frame
+        and its time (``on_bad_frame="stop"``) or is replaced by the previous good frame with a
+        warning (``"repeat"``; module doc, *Bad frames*). Raises ``InputError`` if decoding fails
+        otherwise.
         """
         if start < 0 or step < 1 or (count is not None and count < 0):
             raise InputError(f"invalid frame selection start={start} count={count} step={step}")
         if count == 0:
             return
         container = _open_input(self.path)
-        index = -1
+        decoding: _Pass | None = None
         try:
             stream = container.streams.video[0]
             stream.thread_type = "AUTO"
-            produced = 0
-            for frame in container.decode(stream):
-                index += 1
-                if index < start or (index - start) % step:
-                    continue
-                yield VideoFrame(
-                    self._to_rgb(frame), index, float(frame.time) if frame.time is not None else None
-                )
-                produced += 1
-                if count is not None and produced >= count:
-                    return
+            decoding = _Pass(
+                container, stream, self.fps, self.frame_count if self.frame_count_exact else None
+            )
+            yield from itertools.islice(self._selected(decoding, start, step), count)
         except (av.error.FFmpegError, OSError) as e:
-            raise InputError(f"{self.path}: decoding failed after frame {index}: {ffmpeg_message(e)}") from e
+            after = decoding.index if decoding is not None else -1
+            raise InputError(f"{self.path}: decoding failed after frame {after}: {ffmpeg_message(e)}") from e
         finally:
             container.close()
+
+    def _selected(self, decoding: _Pass, start: int, step: int) -> Iterator[VideoFrame]:
+        """The frames of the span ``start, start + step, ...`` of one decoding pass, with the
+        ``on_bad_frame`` policy applied to its bad frames and a truncated tail."""
+
+        def wanted(i: int) -> bool:
+            return i >= start and (i - start) % step == 0
+
+        good: tuple[av.VideoFrame, int] | None = None  # the last good frame and its index
+        waiting: list[_Slot] = []  # selected bad frames before the first good one (repeat)
+        for slot in decoding.slots():
+            if slot.frame is not None:
+                good = (slot.frame, slot.index)
+                for w in waiting:
+                    log.warning("%s; using frame %d, the first good one", self._bad(w), slot.index)
+                    yield VideoFrame(self._to_rgb(slot.frame), w.index, w.time, True)
+                waiting.clear()
+            if not wanted(slot.index):
+                if slot.problem:
+                    log.debug("%s (not selected)", self._bad(slot))
+                continue
+            if slot.frame is not None:
+                yield VideoFrame(self._to_rgb(slot.frame), slot.index, slot.time)
+            elif self.on_bad_frame == "stop":
+                raise InputError(f"{self._bad(slot)}; --on-bad-frame repeat to repeat the previous frame")
+            elif good is None:
+                waiting.append(slot)
+            else:
+                log.warning("%s; repeating frame %d", self._bad(slot), good[1])
+                yield VideoFrame(self._to_rgb(good[0]), slot.index, slot.time, True)
+        if good is None:
+            raise InputError(f"{self.path}: no decodable video frames")
+        if decoding.read_error and decoding.announced is None:
+            raise InputError(
+                f"{self.path}: decoding failed after frame {decoding.index}: {decoding.read_error}"
+            )
+        yield from self._tail(decoding, good, start, step)
+
+    def _tail(
+        self, decoding: _Pass, good: tuple[av.VideoFrame, int], start: int, step: int
+    ) -> Iterator[VideoFrame]:
+        """The frames of the span that the container announces and the stream never reached
+        (truncation): an error, or ``good`` repeated in their place."""
+        first, n = decoding.index + 1, decoding.tail
+        if n == 0:
+            return
+        why = f"reading stopped: {decoding.read_error}" if decoding.read_error else "a truncated file?"
+        text = (
+            f"{self.path.name}: the video stream ends after frame {first - 1}{_at(decoding.last_time)}, "
+            f"{plural(n, 'frame')} short of the {decoding.announced} its container announces ({why})"
+        )
+        selected = range(max(start, start + -(-(first - start) // step) * step), first + n, step)
+        if not selected:
+            log.debug("%s (not selected)", text)
+            return
+        if self.on_bad_frame == "stop":
+            raise InputError(f"{text}; --on-bad-frame repeat to repeat frame {good[1]} in their place")
+        log.warning("%s; repeating frame %d in their place", text, good[1])
+        for i in selected:
+            yield VideoFrame(self._to_rgb(good[0]), i, decoding.tail_time(i - first), True)
+
+    def _bad(self, slot: _Slot) -> str:
+        """``clip.mp4: frame 15 (t=0.625 s) is corrupt (...)``."""
+        return f"{self.path.name}: frame {slot.index}{_at(slot.time)} {slot.problem}"
 
     def __iter__(self) -> Iterator[VideoFrame]:
         return self.frames()
@@ -251,6 +357,138 @@ class VideoReader:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _at(t: float | None) -> str:
+    return "" if t is None else f" (t={t:.3f} s)"
+
+
+class _Slot(NamedTuple):
+    """One place of the stream: its ``index``, the decoded ``frame`` (``None`` for a bad one),
+    its ``time`` (s) and, for a bad frame, the ``problem`` (``is corrupt (...)``)."""
+
+    index: int  # type: ignore[assignment]
+    frame: av.VideoFrame | None
+    time: float | None
+    problem: str = ""
+
+
+_NO_PICTURE = "is missing (the decoder gave no picture for it)"
+# A decode error names the frames found missing within this many frames after it (the error of
+# a threaded decoder comes a few packets late, and reordering delays the frames after it).
+_ERROR_FRAMES = 32
+
+
+class _Pass:
+    """One decoding pass over ``stream``, packet by packet (module doc, *Bad frames*).
+
+    :meth:`slots` yields every place of the stream in presentation order, bad frames included.
+    A frame is missing when the decoder outputs a later timestamp than a packet read before
+    whose picture never came out (decoder output is in presentation order; each packet's
+    timestamp comes back on its frame, so VFR and B-frames need no guess from the frame rate).
+    Once it is exhausted: :attr:`index` is the last place yielded, :attr:`last_time` its time,
+    :attr:`tail` the number of frames of the exact count ``announced`` the stream never reached
+    (fewer packets than announced: truncated; the frames missing at the end are then counted
+    there), :attr:`read_error` why the demuxer stopped early ("" when it did not).
+    """
+
+    def __init__(
+        self,
+        container: av.container.InputContainer,
+        stream: av.VideoStream,
+        fps: Fraction,
+        announced: int | None,
+    ) -> None:
+        self.container, self.stream = container, stream
+        self.time_base = Fraction(stream.time_base) if stream.time_base else Fraction(1, 90000)
+        self.fps = fps  # for the times of frames past the end
+        self.announced = announced
+        self.index = -1
+        self.last_time: float | None = None
+        self.tail = 0
+        self.read_error = ""
+        self._pending: list[int] = []  # heap: timestamps of packets read whose frame is not out yet
+        self._error = ""  # the last decode error not yet tied to a missing frame
+        self._error_age = 0  # frames out since it
+        self._packets = 0  # packets with data (of the announced frames)
+        self._discarded = 0  # packets the container marks as outside its edit list
+
+    def tail_time(self, k: int) -> float | None:
+        """Estimated time (s) of the ``k``-th frame (0-based) after the last place, at ``fps``."""
+        if self.last_time is None:
+            return None
+        return self.last_time + float((k + 1) / self.fps)
+
+    def slots(self) -> Iterator[_Slot]:
+        packets = self.container.demux(self.stream)
+        while True:
+            try:
+                packet = next(packets)
+            except StopIteration:
+                break
+            except (av.error.FFmpegError, OSError) as e:  # the demuxer cannot go on
+                self.read_error = ffmpeg_message(e)
+                log.debug("reading stopped after frame %d: %s", self.index, self.read_error)
+                break
+            yield from self._packet(packet)
+        yield from self._end()
+
+    def _packet(self, packet: av.Packet) -> Iterator[_Slot]:
+        if packet.size:
+            if getattr(packet, "is_discard", False):  # decoded for reference, never shown
+                self._discarded += 1
+            else:
+                self._packets += 1
+                if packet.pts is not None:
+                    heapq.heappush(self._pending, packet.pts)
+        try:
+            frames = packet.decode()
+        except av.error.InvalidDataError as e:  # this packet (or, threaded, one just before)
+            self._error, self._error_age = ffmpeg_message(e), 0
+            log.debug("packet at pts %s: %s", packet.pts, self._error)
+            return
+        for frame in frames:
+            yield from self._missing_before(frame.pts)
+            self.index += 1
+            self.last_time = float(frame.time) if frame.time is not None else None
+            if getattr(frame, "is_corrupt", False):
+                yield _Slot(self.index, None, self.last_time, "is corrupt (the decoder flagged damaged data)")
+            else:
+                yield _Slot(self.index, frame, self.last_time)
+
+    def _missing_before(self, pts: int | None) -> Iterator[_Slot]:
+        """The frames read before the one at ``pts`` that never came out; takes ``pts`` off."""
+        lost = []
+        if pts is None:  # no timestamp: it is taken for the earliest one pending
+            if self._pending:
+                heapq.heappop(self._pending)
+        else:
+            while self._pending and self._pending[0] < pts:
+                lost.append(heapq.heappop(self._pending))
+            if self._pending and self._pending[0] == pts:
+                heapq.heappop(self._pending)
+        if not lost:
+            self._error_age += 1
+            if self._error_age > _ERROR_FRAMES:  # nothing went missing: the decoder concealed it
+                self._error = ""
+            return
+        yield from self._lost(lost)
+
+    def _lost(self, lost: list[int]) -> Iterator[_Slot]:
+        problem = f"is corrupt ({self._error})" if self._error else _NO_PICTURE
+        self._error = ""
+        for pts in lost:
+            self.index += 1
+            self.last_time = float(pts * self.time_base)
+            yield _Slot(self.index, None, self.last_time, problem)
+
+    def _end(self) -> Iterator[_Slot]:
+        """At the end of the stream: frames read that never came out are bad ones, unless the
+        stream has fewer packets than its exact count (then the :attr:`tail` counts them)."""
+        if self.announced is not None and self._packets < self.announced - self._discarded:
+            self.tail = max(0, self.announced - self._discarded - (self.index + 1))
+            return
+        yield from self._lost(sorted(self._pending))
 
 
 # ---------------------------------------------------------------------------------------------
