@@ -14,6 +14,7 @@ from .._text import plural
 from ..analysis import AnalysisOptions, analyze, plot_report
 from ..config import LAYOUTS
 from ..errors import OutputError
+from ..io import BAD_FRAME_POLICIES
 from ..io.frames import write_image
 from ..io.source import open_stereo_source
 from .convert import _Progress, _stop_on_sigint, limited
@@ -46,6 +47,13 @@ def register(subparsers) -> None:
     p.add_argument("--swap-eyes", action="store_true", help="the first half holds the right eye")
     p.add_argument("--start", type=_nonneg_int, default=0, metavar="N", help="first frame (default 0)")
     p.add_argument("--frames", type=_pos_int, default=None, metavar="N", help="at most N frames")
+    p.add_argument(
+        "--on-bad-frame",
+        choices=BAD_FRAME_POLICIES,
+        default="stop",
+        help="a video frame that cannot be decoded or a truncated stream: stop with an error, or "
+        "repeat the previous good frame with a warning (default stop)",
+    )
     p.add_argument(
         "--every",
         type=_pos_int,
@@ -123,7 +131,12 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     progress = _Progress(enabled=not args.quiet)
     with open_stereo_source(
-        args.inputs, layout=args.layout, swap_eyes=args.swap_eyes, start=args.start, frames=args.frames
+        args.inputs,
+        layout=args.layout,
+        swap_eyes=args.swap_eyes,
+        start=args.start,
+        frames=args.frames,
+        on_bad_frame=args.on_bad_frame,
     ) as src:
         info = src.info
         name = Path(args.inputs[0]).name

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from .disparity.autorange import DEFAULT_RANGE, NARROW_FACTOR, default_range
 from .displays import DISPLAYS, QUILT_FITS
 from .errors import RangeError, S2VError
+from .io import BAD_FRAME_POLICIES
 from .settings import Setting, collect, derived, setting
 from .synthesis.views import SynthesisConfig, evenly_spaced_positions
 from .types import DisparityRange
@@ -134,7 +135,9 @@ class InputConfig(_Checked):
 
     ``layout``: packing of a single input (``auto`` detects it); ``swap_eyes``: right eye first.
     ``start``/``frames``/``step``: frame selection in source frame numbers (``frames=None`` = to
-    the end).
+    the end). ``on_bad_frame``: ``stop`` or ``repeat`` (:data:`stereo2view.io.BAD_FRAME_POLICIES`),
+    what decoding a video does with a frame it cannot give or a truncated stream
+    (:class:`stereo2view.io.video.VideoReader`); frame numbers stay the source's either way.
     """
 
     TABLE: ClassVar[str] = "input"
@@ -155,6 +158,15 @@ class InputConfig(_Checked):
     )
     step: int = setting(
         1, minimum=1, metavar="N", help="take every Nth frame (video output fps is divided by N)"
+    )
+    on_bad_frame: str = setting(
+        "stop",
+        choices=BAD_FRAME_POLICIES,
+        help="a video frame that cannot be decoded (a corrupt packet, a frame the decoder drops or "
+        "flags as damaged) or a stream that ends before its container's frame count: stop with an "
+        "error naming the frame and its time, or repeat the previous good frame in its place with a "
+        "warning (frame numbers stay the source's, so audio and --segment jobs line up; the summary "
+        "counts the repeats)",
     )
 
     def __post_init__(self) -> None:
@@ -179,6 +191,7 @@ class InputConfig(_Checked):
             start=self.start + skip * self.step,
             frames=count,
             step=self.step * stride,
+            on_bad_frame=self.on_bad_frame,
         )
 
 

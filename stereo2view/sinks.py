@@ -35,12 +35,15 @@ __all__ = ["settings_hash", "open_sinks", "VideoSink", "ImageSink", "ExrSink", "
 def settings_hash(cfg: PipelineConfig, info: SourceInfo, extra: str = "") -> str:
     """sha256 (16 hex) of everything that shapes the output frames: the whole config but the
     ``resume`` flag, the input files' sizes, the source description, the package version and
-    ``extra`` (not ``--segment``, the runtime settings or previews). Give ``cfg`` with its
+    ``extra`` (not ``--segment``, ``--on-bad-frame``, the runtime settings or previews). Give ``cfg`` with its
     resolved range (the one ``--range auto`` chose): the settings are compared, not the flags that
     led to them."""
     d = dataclasses.asdict(cfg)
     d["resume"].pop("resume", None)
     d["resume"].pop("segment", None)  # which block a job computes does not change the frames
+    # the good frames are the same under either policy: a run stopped at a bad frame can be
+    # resumed with --on-bad-frame repeat
+    d["input"].pop("on_bad_frame", None)
     d.pop("runtime", None)  # threads do not change the outputs
     rng = cfg.disparity.range
     d["disparity"]["range"] = None if rng is None else [float(rng.dmin), float(rng.dmax)]

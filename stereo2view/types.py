@@ -72,6 +72,8 @@ class StereoPair:
     ``left``/``right``: ``(H, W, 3)`` float32 (see module docstring), same shape.
     ``index``: frame number in the source (0-based). ``dtype``: the source sample type
     (``uint8``, ``uint16``, ``float16`` or ``float32``) used when writing frames back.
+    ``repeated``: the source frame ``index`` could not be decoded and this is the previous good
+    frame in its place (``--on-bad-frame repeat``).
     """
 
     left: np.ndarray
@@ -79,6 +81,7 @@ class StereoPair:
     index: int = 0
     dtype: np.dtype = field(default_factory=lambda: np.dtype(np.uint8))
     time: float | None = None  # presentation time in seconds, for video sources
+    repeated: bool = False
 
     def __post_init__(self) -> None:
         check_image(self.left, "left view")

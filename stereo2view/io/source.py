@@ -7,11 +7,14 @@ one frame at a time, plus a :class:`SourceInfo` that describes it.
 Convention: ``StereoPair.left``/``right`` are ``(eye_height, eye_width, 3)`` float32 RGB at the
 *stored* resolution. For half layouts (``HSBS``/``HTAB``) the eyes are the squeezed halves (not
 unsqueezed), so disparities computed on them are in stored pixels. ``StereoPair.index`` is the
-source frame number (0-based, before selection) and ``time`` the presentation time (s) for video.
+source frame number (0-based, before selection) and ``time`` the presentation time (s) for video;
+``repeated`` marks a video frame that could not be decoded, given as the previous good pair
+(``on_bad_frame="repeat"``; :class:`stereo2view.io.video.VideoReader`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -224,6 +227,7 @@ def open_stereo_source(
     start: int = 0,
     frames: int | None = None,
     step: int = 1,
+    on_bad_frame: str = "stop",
 ) -> StereoSource:
     """Open stereo ``inputs`` as a stream of :class:`StereoPair`.
 
@@ -233,16 +237,19 @@ def open_stereo_source(
     aspect ratio: :func:`stereo2view.io.layouts.detect_layout`) or a :class:`Layout` value, used
     for packed inputs. ``swap_eyes``: exchange left and right (after the layout's own eye order).
     ``start``/``frames``/``step``: select source frames ``start, start + step, ...`` (at most
-    ``frames``). Raises ``InputError`` for missing/unreadable inputs, mismatched eyes, or an
-    empty selection.
+    ``frames``). ``on_bad_frame``: ``stop`` or ``repeat``, for video frames that cannot be
+    decoded and truncated video streams (:class:`~stereo2view.io.video.VideoReader`; with two
+    videos a bad frame of either eye repeats the previous pair of both). Raises ``InputError`` for
+    missing/unreadable inputs, mismatched eyes, a bad video frame under ``stop``, or an empty
+    selection.
     """
     paths = [Path(p) for p in inputs]
     _check_selection(start, frames, step)
     kind = _classify(paths)
     if kind == "video":
-        return _open_video(paths[0], layout, swap_eyes, start, frames, step)
+        return _open_video(paths[0], layout, swap_eyes, start, frames, step, on_bad_frame)
     if kind == "two_videos":
-        return _open_two_videos(paths[0], paths[1], swap_eyes, start, frames, step)
+        return _open_two_videos(paths[0], paths[1], swap_eyes, start, frames, step, on_bad_frame)
     if kind == "frames":
         return _open_folder(paths[0], layout, swap_eyes, start, frames, step)
     if kind == "pair":
@@ -262,9 +269,15 @@ def _video_count(reader: VideoReader, start: int, frames: int | None, step: int)
 
 
 def _open_video(
-    path: Path, layout: str | Layout, swap_eyes: bool, start: int, frames: int | None, step: int
+    path: Path,
+    layout: str | Layout,
+    swap_eyes: bool,
+    start: int,
+    frames: int | None,
+    step: int,
+    on_bad_frame: str = "stop",
 ) -> StereoSource:
-    reader = VideoReader(path)
+    reader = VideoReader(path, on_bad_frame)
     lay, swap, lay_source = _resolve_layout(
         path, reader.width, reader.height, layout, swap_eyes, reader.metadata
     )
@@ -307,17 +320,25 @@ def _open_video(
     def iterate() -> Iterator[StereoPair]:
         for fr in reader.frames(start, frames, step):
             left, right = _split(fr.image, lay, swap, path)
-            yield StereoPair(left, right, index=fr.index, dtype=reader.dtype, time=fr.time)
+            yield StereoPair(
+                left, right, index=fr.index, dtype=reader.dtype, time=fr.time, repeated=fr.repeated
+            )
 
     return StereoSource(info, iterate, [reader.close])
 
 
 def _open_two_videos(
-    lpath: Path, rpath: Path, swap_eyes: bool, start: int, frames: int | None, step: int
+    lpath: Path,
+    rpath: Path,
+    swap_eyes: bool,
+    start: int,
+    frames: int | None,
+    step: int,
+    on_bad_frame: str = "stop",
 ) -> StereoSource:
     if swap_eyes:
         lpath, rpath = rpath, lpath
-    lr, rr = VideoReader(lpath), VideoReader(rpath)
+    lr, rr = VideoReader(lpath, on_bad_frame), VideoReader(rpath, on_bad_frame)
     if (lr.width, lr.height) != (rr.width, rr.height):
         raise InputError(
             f"left and right videos differ in size: {lpath.name} {lr.width}x{lr.height}, "
@@ -361,6 +382,7 @@ def _open_two_videos(
 
     def iterate() -> Iterator[StereoPair]:
         lit, rit = lr.frames(start, frames, step), rr.frames(start, frames, step)
+        last: StereoPair | None = None
         try:
             while True:
                 a, b = next(lit, None), next(rit, None)
@@ -370,7 +392,18 @@ def _open_two_videos(
                     longer, shorter = (rpath, lpath) if a is None else (lpath, rpath)
                     at = (b or a).index  # type: ignore[union-attr]
                     raise InputError(f"{shorter.name} ended before {longer.name} (at source frame {at})")
-                yield StereoPair(a.image, b.image, index=a.index, dtype=info.dtype, time=a.time)
+                if (a.repeated or b.repeated) and last is not None:  # both eyes of one moment
+                    yield dataclasses.replace(last, index=a.index, time=a.time, repeated=True)
+                    continue
+                last = StereoPair(
+                    a.image,
+                    b.image,
+                    index=a.index,
+                    dtype=info.dtype,
+                    time=a.time,
+                    repeated=a.repeated or b.repeated,
+                )
+                yield last
         finally:
             lit.close()  # type: ignore[attr-defined]
             rit.close()  # type: ignore[attr-defined]

@@ -14,8 +14,11 @@ import av
 import numpy as np
 import pytest
 
-from stereo2view.errors import InputError
+from stereo2view.config import SETTINGS, build_config
+from stereo2view.errors import InputError, S2VError
+from stereo2view.io.source import open_stereo_source
 from stereo2view.io.video import VideoReader
+from stereo2view.sinks import settings_hash
 from stereo2view.synthetic import damage_video_packet, truncate_video, write_test_video
 
 N, H, W, FPS = 30, 48, 64, 24
@@ -138,3 +141,31 @@ def test_truncated_stream(clips, caplog):
     assert frames[-1].time == pytest.approx((N - 1) / FPS)
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and warnings[0].endswith("; repeating frame 19 in their place")
+
+
+def test_two_videos_repeat_both_eyes(clips):
+    with pytest.raises(InputError, match="bad.mp4: frame 15"):
+        list(open_stereo_source([clips["bad"], clips["right"]]))
+    with open_stereo_source([clips["bad"], clips["right"]], on_bad_frame="repeat") as src:
+        pairs = list(src)
+    assert [p.index for p in pairs] == list(range(N))
+    assert [p.index for p in pairs if p.repeated] == [BAD]
+    np.testing.assert_array_equal(pairs[BAD].left, pairs[BAD - 1].left)
+    np.testing.assert_array_equal(pairs[BAD].right, pairs[BAD - 1].right)  # the same moment
+
+
+def test_the_setting(clips):
+    s = SETTINGS["on_bad_frame"]
+    assert (s.flag, s.table, s.default, s.choices) == ("--on-bad-frame", "input", "stop", ("stop", "repeat"))
+    cfg = build_config([clips["bad"]], {"on_bad_frame": "repeat"})
+    assert cfg.input.on_bad_frame == "repeat"
+    with cfg.input.open() as src:
+        assert sum(p.repeated for p in src) == 1
+    with pytest.raises(S2VError, match="--on-bad-frame"):
+        build_config([clips["bad"]], {"on_bad_frame": "skip"})
+    with pytest.raises(ValueError):
+        VideoReader(clips["good"], on_bad_frame="skip")
+    # a run stopped at a bad frame can be resumed with repeat: the policy is not in the guard
+    with build_config([clips["bad"]]).input.open() as src:
+        info = src.info
+    assert settings_hash(build_config([clips["bad"]]), info) == settings_hash(cfg, info)
