@@ -285,7 +285,12 @@ def main(argv: Sequence[str]) -> int:
         print(
             f"{PROG}: {plural(result.frames, 'frame')} in {secs:.1f}s "
             f"(range {result.range}, {result.backend})"
-            + (f"; {result.kept} kept from the interrupted run" if result.kept else ""),
+            + (f"; {result.kept} kept from the interrupted run" if result.kept else "")
+            + (
+                f"; {plural(result.repeated, 'bad input frame')} replaced by the previous one"
+                if result.repeated
+                else ""
+            ),
             file=sys.stderr,
         )
     for path in result.outputs:  # stdout carries only the output paths, -q or not

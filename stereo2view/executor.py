@@ -88,18 +88,18 @@ class _Worker:
 
         return os.getpid()
 
-    def segment(self, k: int) -> tuple[int, int, dict[str, float]]:
+    def segment(self, k: int) -> tuple[int, int, dict[str, float], int]:
         """Compute segment ``k`` on the shared storage; returns ``(k, frames written, seconds per
-        stage)``."""
+        stage, frames repeated)`` (``--on-bad-frame repeat``)."""
         from .pipeline import run
 
         r = run(self.cfg, segments=(k, k + 1), backend=self.backend, settled=self.settled)
-        return k, r.frames - r.kept, r.seconds
+        return k, r.frames - r.kept, r.seconds, r.repeated
 
     def segment_via_store(self, k: int, inputs: list, where: Any) -> tuple:
         """Compute segment ``k`` in a scratch folder from the input ``inputs`` (object refs, see
         :mod:`stereo2view.transfer`); returns ``(k, frames written, seconds per stage, the
-        outputs' names, the files written)``."""
+        outputs' names, the files written, frames repeated)``."""
         import ray
 
         from .pipeline import run
@@ -114,7 +114,7 @@ class _Worker:
             t = time.perf_counter()
             files = collect(r.outputs)
             seconds = {**r.seconds, "transfer": staged + time.perf_counter() - t}
-            return k, r.frames - r.kept, seconds, [p.name for p in r.outputs], files
+            return k, r.frames - r.kept, seconds, [p.name for p in r.outputs], files, r.repeated
 
 
 class _Transfer(Protocol):
@@ -128,8 +128,9 @@ class _Transfer(Protocol):
         """Start segment ``k`` on ``actor``; its result's ref."""
         ...
 
-    def finish(self, k: int, result: tuple) -> tuple[int, dict[str, float]]:
-        """Segment ``k``'s result in place: ``(frames written, seconds per stage)``."""
+    def finish(self, k: int, result: tuple) -> tuple[int, dict[str, float], int]:
+        """Segment ``k``'s result in place: ``(frames written, seconds per stage, frames
+        repeated)``."""
         ...
 
 
@@ -143,8 +144,8 @@ class _Shared:
     def submit(self, actor: Any, k: int) -> Any:
         return actor.segment.remote(k)
 
-    def finish(self, k: int, result: tuple) -> tuple[int, dict[str, float]]:
-        return result[1], result[2]
+    def finish(self, k: int, result: tuple) -> tuple[int, dict[str, float], int]:
+        return result[1], result[2], result[3]
 
 
 class _ObjectStore:
@@ -174,11 +175,12 @@ class _ObjectStore:
         reads = range(max(0, first - warmup_frames(self.cfg)), min(first + seg, self.total))
         return actor.segment_via_store.remote(k, self.inputs.entries(reads), self.where)
 
-    def finish(self, k: int, result: tuple) -> tuple[int, dict[str, float]]:
-        _, frames, seconds, names, files = result
+    def finish(self, k: int, result: tuple) -> tuple[int, dict[str, float], int]:
+        _, frames, seconds, names, files, repeated = result
         t = time.perf_counter()
         self.landing.land(k, names, files)
-        return frames, {**seconds, "transfer": seconds.get("transfer", 0.0) + time.perf_counter() - t}
+        seconds = {**seconds, "transfer": seconds.get("transfer", 0.0) + time.perf_counter() - t}
+        return frames, seconds, repeated
 
 
 def _fresh_outputs(cfg: PipelineConfig, plan) -> None:
@@ -254,7 +256,9 @@ def run_ray(
                 if runtime.ray_transfer == "object-store"
                 else _Shared()
             )
-            seconds = _schedule(ray, cfg, settled, total, seg, n_workers, threads, progress, stop, mode)
+            seconds, repeated = _schedule(
+                ray, cfg, settled, total, seg, n_workers, threads, progress, stop, mode
+            )
         for path in _joinable(plan):
             join_output(path)
     finally:
@@ -263,7 +267,9 @@ def run_ray(
     seconds["wall"] = time.perf_counter() - t0
     seconds["ray_startup"] = t_up
     positions = settled.views[0] if settled.views is not None else ()
-    return RunResult(plan.paths, total, seconds, settled.range, cfg.disparity.model, positions)
+    return RunResult(
+        plan.paths, total, seconds, settled.range, cfg.disparity.model, positions, repeated=repeated
+    )
 
 
 def _joinable(plan) -> list:
@@ -282,10 +288,10 @@ def _schedule(
     progress: ProgressFn | None,
     stop: Event | None,
     mode: _Transfer,
-) -> dict[str, float]:
+) -> tuple[dict[str, float], int]:
     """Every pending segment through a pool of ``n_workers`` actors, one in flight per actor; a
     lost actor is replaced and its segment retried. Returns the workers' seconds per stage
-    (and the transfer's), summed."""
+    (and the transfer's), summed, and the frames they repeated (``--on-bad-frame repeat``)."""
     actor_cls = ray.remote(num_cpus=threads, max_restarts=0)(_Worker)
     count = segment_count(total, seg)
     todo = mode.pending(count)
@@ -293,6 +299,7 @@ def _schedule(
     idle = [actor_cls.remote(cfg, settled) for _ in range(min(n_workers, len(todo)))]
     running: dict[Any, tuple[int, Any]] = {}  # task ref -> (segment, actor)
     seconds: dict[str, float] = {}
+    repeated = 0
     done_frames = sum(min(seg, total - k * seg) for k in set(range(count)) - set(todo))
     if progress is not None:
         progress(done_frames, total)
@@ -327,7 +334,8 @@ def _schedule(
                     idle.append(actor_cls.remote(cfg, settled))  # a fresh actor (the lost one cannot restart)
                     continue
                 idle.append(actor)
-                frames, secs = mode.finish(k, result)
+                frames, secs, reps = mode.finish(k, result)
+                repeated += reps
                 for name, v in secs.items():
                     seconds[name] = seconds.get(name, 0.0) + v
                 done_frames += min(seg, total - k * seg)
@@ -337,4 +345,4 @@ def _schedule(
     finally:
         for _, actor in running.values():
             ray.kill(actor)
-    return seconds
+    return seconds, repeated

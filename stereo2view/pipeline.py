@@ -67,7 +67,9 @@ STAGES = ("decode", "disparity", "synthesis", "encode", "export")
 @dataclass(frozen=True)
 class RunResult:
     """What a run wrote. ``seconds``: wall time per stage (decode, disparity, synthesis,
-    encode, export). ``range``: the disparity range searched."""
+    encode, export). ``range``: the disparity range searched. ``repeated``: frames written
+    from the previous good frame because the source's could not be decoded
+    (``--on-bad-frame repeat``)."""
 
     outputs: tuple
     frames: int
@@ -76,6 +78,7 @@ class RunResult:
     backend: str
     positions: tuple[float, ...]
     kept: int = 0  # frames of an interrupted run kept by --resume (not written again)
+    repeated: int = 0
 
 
 def _backend(cfg: PipelineConfig) -> DisparityBackend:
@@ -395,10 +398,20 @@ def run(
     if not shared and total is not None and done != total:
         log.info("decoded %s; the container announced %d", plural(done, "frame"), total)
     log.info(
-        "done: %s; %s", plural(done - first, "frame"), ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items())
+        "done: %s%s; %s",
+        plural(done - first, "frame"),
+        f" ({plural(loop.repeated, 'bad frame')} repeated)" if loop.repeated else "",
+        ", ".join(f"{k} {v:.2f}s" for k, v in seconds.items()),
     )
     return RunResult(
-        plan.paths, done - first, seconds, drange, cfg.disparity.model, tuple(positions), kept - first
+        plan.paths,
+        done - first,
+        seconds,
+        drange,
+        cfg.disparity.model,
+        tuple(positions),
+        kept - first,
+        loop.repeated,
     )
 
 
@@ -413,6 +426,7 @@ class _Loop:
         self.render_size = render_size  # display quilts: views synthesized at their tile size
         self.convergence = 0.0  # px at the views' size: zero-parallax disparity (HIT)
         self.threads = 1  # --threads: numba's pool in the writer thread
+        self.repeated = 0  # frames converted that the source gave as a repeat (--on-bad-frame)
         # (pair, raw disparity) of the last warmup_frames frames: the temporal filter is warmed
         # up on them at each segment start
         self.history: deque[tuple[StereoPair, Disparity]] | None = None
@@ -463,6 +477,7 @@ class _Loop:
                     disp = self.estimate(p, pair)
                     writer.submit(self.write, p, pair, disp)
                     submitted += 1
+                    self.repeated += pair.repeated and disp is not None  # written, not kept
                     report(start + writer.completed)
                 p += 1
         if stopped:  # counted once the writer has stopped: the frames really written
