@@ -34,6 +34,7 @@ from .types import Disparity, StereoPair, View
 
 __all__ = [
     "Stream",
+    "is_file_name",
     "OutputPlan",
     "plan_outputs",
     "output_stem",
@@ -202,7 +203,7 @@ def _resolve_pack(pack: str, n_views: int, info: SourceInfo) -> str:
     return "separate" if n_views == 1 else "quilt"
 
 
-def _is_file_name(path: Path, folder: bool = False) -> bool:
+def is_file_name(path: Path, folder: bool = False) -> bool:
     """``-o`` names a file (known media extension, not an existing folder, no trailing slash:
     ``folder``), else a folder."""
     if folder:
@@ -363,7 +364,7 @@ def plan_outputs(cfg: PipelineConfig, info: SourceInfo, image_ext: str = ".png")
     exports = cfg.output.export
     out = cfg.output.path
     beside_input = Path(cfg.input.paths[0]).absolute().parent
-    if out is not None and _is_file_name(out, cfg.output.path_is_folder):
+    if out is not None and is_file_name(out, cfg.output.path_is_folder):
         wanted = VIDEO_EXTENSIONS if kind == "video" else image_extensions()
         if len(specs) != 1 or kind == "sequence" or out.suffix.lower() not in wanted:
             raise _wrong_file_name(out, len(specs), kind)

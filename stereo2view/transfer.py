@@ -49,7 +49,7 @@ from .io._atomic import write_bytes
 from .io.frames import find_frames
 from .io.segments import MANIFEST, parts_dir
 from .io.source import SourceInfo
-from .outputs import OutputPlan, Sink, _is_file_name
+from .outputs import OutputPlan, Sink, is_file_name
 from .sinks import VideoSink, open_sinks, settings_hash
 
 log = logging.getLogger(__name__)
@@ -98,7 +98,7 @@ class Relocation:
         return cls(
             tuple(_name(p, "the input") for p in cfg.input.paths),
             None if out is None else _name(out, "-o"),
-            out is not None and not _is_file_name(out, cfg.output.path_is_folder),
+            out is not None and not is_file_name(out, cfg.output.path_is_folder),
         )
 
     def input_path(self, root: Path, i: int) -> Path:
