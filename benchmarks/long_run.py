@@ -5,7 +5,7 @@ stays flat (issue #11: peak RSS after 2,000 frames of 720p within 5 % of the pea
 
 Makes (once, cached in --work) a 2560x720 SBS H.264 + AAC clip (benchmarks/_clips.py), converts
 it with ``stereo2view.pipeline.run`` (comfort preset: two views, SBS video with the audio copied)
-and samples the process's current RSS (VmRSS) and peak RSS (VmHWM) from /proc every 100 frames.
+and samples the process's current RSS (VmRSS) and peak RSS (getrusage) every 100 frames.
 Prints JSON: the samples, peak after 100 frames, peak at the end, their ratio, seconds per frame.
 """
 
@@ -20,13 +20,6 @@ from pathlib import Path
 from _clips import pan_clip
 
 
-def _status_kib(field: str) -> int:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1])
-    raise KeyError(field)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=2000)
@@ -39,6 +32,7 @@ def main() -> None:
     a = ap.parse_args()
 
     from stereo2view.config import build_config
+    from stereo2view.evaluation.speed import current_rss_mib, peak_rss_mib
     from stereo2view.io.video import VideoReader
     from stereo2view.pipeline import run
 
@@ -54,8 +48,8 @@ def main() -> None:
             samples.append(
                 {
                     "frame": done,
-                    "rss_mib": round(_status_kib("VmRSS") / 1024, 1),
-                    "peak_rss_mib": round(_status_kib("VmHWM") / 1024, 1),
+                    "rss_mib": round(current_rss_mib() or float("nan"), 1),
+                    "peak_rss_mib": round(peak_rss_mib(), 1),
                     "seconds": round(time.perf_counter() - t0, 1),
                 }
             )

@@ -36,13 +36,13 @@ from .metrics import disparity_metrics
 log = logging.getLogger(__name__)
 
 
-def _peak_rss_mib() -> float:
+def peak_rss_mib() -> float:
     """Process high-water RSS (``getrusage``), MiB."""
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return rss / 2**20 if sys.platform == "darwin" else rss / 1024.0  # bytes on macOS, KiB on Linux
 
 
-def _current_rss_mib() -> float | None:
+def current_rss_mib() -> float | None:
     """Current RSS (``VmRSS`` on Linux), MiB; None where unknown."""
     try:
         with open("/proc/self/status") as f:
@@ -84,7 +84,7 @@ def benchmark_backend(
         raise S2VError(f"repeat must be >= 1, got {repeat}")
     backend = create_backends([name], {name: backend_kwargs or {}})[name]
     pair, gt = synthetic_pair(width, height, drange)
-    rss_before = _current_rss_mib()
+    rss_before = current_rss_mib()
     reset = _reset_peak_rss()  # so the peak below is the estimates' own, not the scene generator's
     out: dict[str, Any] = {
         "model": name,
@@ -114,7 +114,7 @@ def benchmark_backend(
             "median_s": float(np.median(seconds)),
             "min_s": float(min(seconds)),
             "rss_before_mib": rss_before,
-            "peak_rss_mib": _peak_rss_mib(),
+            "peak_rss_mib": peak_rss_mib(),
             "peak_rss_since_start": not reset,
             "dense": disparity_metrics(disp.left, gt),
             "valid": disparity_metrics(disp.left, gt, valid=disp.valid),
