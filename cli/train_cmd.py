@@ -64,6 +64,13 @@ def register(subparsers) -> None:
         default="permissive",
         help="'all' includes research-use-only photos: comparison runs only, never shipped",
     )
+    f.add_argument(
+        "--refine",
+        type=int,
+        default=0,
+        metavar="C",
+        help="add the local-cost refinement with C channels to a net that lacks it (0: as saved)",
+    )
     f.add_argument("--seed", type=int, default=1)
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--workers", type=int, default=1, help="data-generation processes")
@@ -118,6 +125,7 @@ def run_full(args) -> int:
         stage1_lr=args.stage1_lr,
         completion_lr=args.completion_lr,
         lr_half_every=args.lr_half_every,
+        refine=args.refine,
         textures=args.textures,
         seed=args.seed,
         threads=args.threads,

@@ -28,10 +28,12 @@ def main() -> None:
     ap.add_argument("--protocols", nargs="+", default=["plain"])
     ap.add_argument("--upsampling", choices=("convex", "bilinear", "fill"), default="convex")
     ap.add_argument("--keep-semidense", action="store_true", help="stage 2 only fills the holes")
+    ap.add_argument("--no-refine", action="store_true", help="skip the local-cost refinement")
     args = ap.parse_args()
     import torch
 
-    step = torch.load(args.checkpoint, map_location="cpu", weights_only=False)["step"]
+    ck = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
+    step = ck["step"]
     names = ["learned"] + (["sgbm"] if args.sgbm else [])
     t = time.time()
     res = evaluate_disparity(
@@ -44,6 +46,7 @@ def main() -> None:
                 "device": "cpu",
                 "upsampling": args.upsampling,
                 "keep_semidense": args.keep_semidense,
+                "refinement": not args.no_refine,
             }
         },
     )
@@ -57,6 +60,7 @@ def main() -> None:
     line = {
         "step": step,
         "upsampling": args.upsampling + ("+keep" if args.keep_semidense else ""),
+        "refine": bool(ck["config"].get("completion", {}).get("refine")) and not args.no_refine,
         "seconds": round(time.time() - t, 1),
         "results": rows,
     }

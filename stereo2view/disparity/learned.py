@@ -147,6 +147,7 @@ class LearnedBackend:
         bf16: bool = True,
         upsampling: str = "convex",
         keep_semidense: bool = False,
+        refinement: bool = True,
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
@@ -173,6 +174,7 @@ class LearnedBackend:
             raise ValueError(f"upsampling must be 'convex', 'bilinear' or 'fill', got {upsampling!r}")
         self.net.completion.upsampling = upsampling
         self.net.completion.keep_semidense = keep_semidense
+        self.net.completion.use_refine = refinement  # evaluation: the model without its refinement
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
     def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:

@@ -64,6 +64,7 @@ class FullTrainConfig:
     photo_prob: float = 0.85  # real footage is photo-textured: procedural patterns are the minority
     plain_bg_prob: float = 0.1
     lr_half_every: int = 0  # steps; 0 = constant learning rates
+    refine: int = 0  # channels of the local-cost refinement; > 0 adds it to a net that lacks it
 
 
 def texture_files(kind: str) -> list[Path] | None:
@@ -148,24 +149,44 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
     torch.set_num_threads(cfg.threads)
     cfg.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
-    net = FullNet().to(cfg.device)
-    opt = torch.optim.Adam(
-        [
-            {"params": net.stage1.parameters(), "lr": cfg.stage1_lr, "name": "stage1"},
-            {"params": net.completion.parameters(), "lr": cfg.completion_lr, "name": "completion"},
-        ],
-        betas=(0.9, 0.999),
-    )
     ckpt_path = cfg.out / "last.pt"
+    ck = torch.load(ckpt_path, map_location=cfg.device, weights_only=False) if ckpt_path.exists() else None
+    config = dict(ck["config"]) if ck is not None and "config" in ck else {}
+    comp = dict(config.get("completion", {}))
+    if cfg.refine and not comp.get("refine"):
+        comp["refine"] = cfg.refine
+    config["completion"] = comp
+    net = FullNet(**config).to(cfg.device)
+    refine_ids = {id(p) for p in net.completion.refine_parameters()}
+    groups = [
+        {"params": list(net.stage1.parameters()), "lr": cfg.stage1_lr, "name": "stage1"},
+        {
+            "params": [p for p in net.completion.parameters() if id(p) not in refine_ids],
+            "lr": cfg.completion_lr,
+            "name": "completion",
+        },
+    ]
+    refine_group = {"params": net.completion.refine_parameters(), "lr": cfg.completion_lr, "name": "refine"}
     step, wall = 0, 0.0
-    if ckpt_path.exists():
-        ck = torch.load(ckpt_path, map_location=cfg.device, weights_only=False)
-        net.load_state_dict(ck["model"])
+    if ck is None:
+        opt = torch.optim.Adam([*groups, refine_group] if refine_ids else groups, betas=(0.9, 0.999))
+    else:
+        missing, unexpected = net.load_state_dict(ck["model"], strict=False)
+        if unexpected or any(not k.startswith("completion.ref_") for k in missing):
+            raise RuntimeError(
+                f"{ckpt_path}: does not fit the model (missing {missing}, unexpected {unexpected})"
+            )
+        n_saved = len(ck["optim"]["param_groups"])
+        opt = torch.optim.Adam(groups if n_saved == 2 else [*groups, refine_group], betas=(0.9, 0.999))
         opt.load_state_dict(ck["optim"])
+        if n_saved == 2 and refine_ids:  # the refinement joins a trained net: zero residual to start
+            opt.add_param_group(refine_group)
+            log.info("added the local-cost refinement (%d channels) to %s", cfg.refine, ckpt_path)
         step, wall = ck["step"], ck.get("wall", 0.0)
         if "torch_rng" in ck:
             torch.set_rng_state(ck["torch_rng"])
         log.info("resumed from %s at step %d (%.2f h trained)", ckpt_path, step, wall / 3600)
+    del ck
     files = texture_files(cfg.textures)
     scene_cfg = SceneConfig(
         height=cfg.height,

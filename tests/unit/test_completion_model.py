@@ -13,6 +13,7 @@ from stereo2view.disparity.model.completion import (
     convex_upsample2,
     fill_background_torch,
     robust_stats,
+    warp_errors,
 )
 from stereo2view.disparity.model.full import FullNet, semi_dense_masks
 from stereo2view.disparity.model.semidense import Regression
@@ -164,3 +165,60 @@ def test_outliers_of_the_filled_map_are_not_clipped():
     with torch.no_grad():
         out = CompletionNet().eval()(inp, with_scales=True)
     assert float(out.scales[3][0, 5, 5]) == pytest.approx(160.0, abs=1e-3)
+
+
+def _with_other(inp: CompletionInputs, shift_px: float = 0.0, seed: int = 7) -> CompletionInputs:
+    """``inp`` plus an ``other`` view: the image moved left by the map's own disparity is not
+    needed for these properties, only a fixed second image (moved with ``shift_px``)."""
+    g = torch.Generator().manual_seed(seed)
+    other = torch.rand(inp.image.shape, generator=g)
+    if shift_px:
+        other = torch.roll(other, -int(shift_px), -1)
+    return CompletionInputs(inp.d_init, inp.mask, inp.reliability, inp.features, inp.image, other)
+
+
+def test_warp_errors_are_smallest_at_the_true_match():
+    g = torch.Generator().manual_seed(0)
+    ref = torch.rand(1, 1, 8, 40, generator=g)
+    other = torch.zeros_like(ref)
+    other[..., :-3] = ref[..., 3:]  # other(x - 3) = ref(x): true disparity 3
+    err = warp_errors(ref, other, torch.full((1, 1, 8, 40), 1.0), radius=2)  # current map 1 px
+    assert err.shape == (1, 5, 8, 40)
+    assert int(err[0, :, :, 8:32].mean((1, 2)).argmin()) == 4  # offset +2: 1 + 2 = 3
+    assert float(err[0, 4, :, 8:32].max()) < 1e-5
+
+
+def test_zero_initialised_refinement_changes_nothing_and_loads_old_weights():
+    torch.manual_seed(0)
+    old, new = FullNet().eval(), FullNet(completion={"refine": 8}).eval()
+    missing, unexpected = new.load_state_dict(old.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith("completion.ref_") for k in missing)
+    left = torch.rand(1, 3, 64, 128)
+    right = torch.roll(left, -4, -1)
+    with torch.no_grad():
+        a, b = old(left, right, -8, 8), new(left, right, -8, 8)
+    torch.testing.assert_close(a.left.full, b.left.full)
+    torch.testing.assert_close(a.right_mirrored.full, b.right_mirrored.full)
+    assert new.config["completion"]["refine"] == 8 and "refine" not in old.config["completion"]
+
+
+def test_refinement_keeps_shift_equivariance_and_needs_the_other_view():
+    torch.manual_seed(0)
+    net = CompletionNet(refine=8).eval()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+        inp = _with_other(_inputs(w=48, seed=3))
+        a = net(inp).full
+        net.use_refine = False
+        plain = net(inp).full
+        net.use_refine = True
+        # Moving the other view left by 20 px adds 20 px to every true disparity; the stage-1 map
+        # moves with it (+5 feature px), so the refined output moves by exactly 20 px.
+        b = net(_with_other(_inputs(w=48, seed=3, shift=5.0), shift_px=20)).full
+    assert (a - plain).abs().max() > 1e-3  # the refinement does something
+    # Where both runs read the other view inside the frame (maps -12..28 px, +20, a roll wraps).
+    interior = (slice(None), slice(None), slice(64, -32))
+    torch.testing.assert_close(b[interior], (a + 20.0)[interior], atol=2e-3, rtol=0)
+    with pytest.raises(ValueError, match="other view"):
+        net(_inputs(w=48, seed=3))

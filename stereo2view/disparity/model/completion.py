@@ -11,6 +11,14 @@ range). Shifting the right view by ``t`` px shifts ``c`` by ``t`` and leaves ``x
 the output shifts by ``t``; widening the search range changes neither. Every output is the
 background-filled semi-dense map plus a learned residual ``s * r``, so an untrained (zero)
 residual head reproduces the filled map exactly.
+
+Optional local-cost refinement (``refine > 0``): at full resolution the other view is sampled at
+``x - d - o`` for offsets ``o`` of -R..R px around the current map; the luma errors and
+the image, brought to 1/2, feed a small network whose residual (zero-initialised) corrects the
+1/2-scale map before the convex upsampling. This brings in matching evidence finer than stage
+1's 1/4-scale cost volume (the error-map refinement of iResNet / StereoDRNet). Only *relative*
+quantities enter (the current map is a detached sampling position), so shift and range freedom
+hold.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from .features import ResBlock, conv_bn, fused_bf16_copy
 SCALE = 4  # input px per feature px (stage 1)
 MIN_SPREAD = 2.0  # feature px: the normalising spread of a near-flat scene
 CLAMP = 6.0  # normalised inputs are clipped to +-CLAMP (outliers of stage 1)
+REFINE_RADIUS = 2  # input px either side of the current match the refinement compares
 
 
 def fill_background_torch(d: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -81,6 +90,7 @@ class CompletionInputs:
     reliability: torch.Tensor
     features: torch.Tensor
     image: torch.Tensor
+    other: torch.Tensor | None = None  # (B, 3, H, W) the other view, same frame as ``image``
 
 
 @dataclass
@@ -119,6 +129,9 @@ class CompletionNet(nn.Module):
     Inputs per pixel at 1/4: normalised ``d_init``, filled semi-dense map, semi-dense map x mask,
     mask, reliability, the stage-1 features (detached) and the left image averaged to 1/4; the
     1/2 decoder also sees the left image at 1/2.
+
+    ``refine`` > 0 adds the local-cost refinement at 1/2 (that many channels); the inputs then
+    need ``other``, the other view (for a left-referenced problem the right image).
     """
 
     mean: torch.Tensor
@@ -126,12 +139,23 @@ class CompletionNet(nn.Module):
     _fast: CompletionNet
 
     def __init__(
-        self, feat_dim: int = 32, c4: int = 32, c8: int = 48, c16: int = 64, c32: int = 96, c2: int = 16
+        self,
+        feat_dim: int = 32,
+        c4: int = 32,
+        c8: int = 48,
+        c16: int = 64,
+        c32: int = 96,
+        c2: int = 16,
+        refine: int = 0,
     ) -> None:
         super().__init__()
         self.upsampling = "convex"  # or "bilinear" / "fill" (evaluation only)
         self.keep_semidense = False  # True: semi-dense pixels keep their stage-1 value
+        self.use_refine = True  # False: skip the refinement (evaluation: what it is worth)
+        self.refine = refine
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
+        if refine:
+            self.config["refine"] = refine
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
         self.enc8 = nn.Sequential(conv_bn(c4, c8, stride=2), ResBlock(c8))
         self.enc16 = nn.Sequential(conv_bn(c8, c16, stride=2), ResBlock(c16))
@@ -148,12 +172,25 @@ class CompletionNet(nn.Module):
             nn.init.zeros_(m.bias)  # type: ignore[arg-type]
         with torch.no_grad():  # start as a nearest-neighbour upsample (centre parent dominates)
             self.upmask.bias.view(9, 4)[4] = 8.0  # type: ignore[union-attr]
+        if refine:  # registered last: checkpoints without it load with only these keys missing
+            n_in = 4 * (2 * REFINE_RADIUS + 1 + 3)  # error planes + image, unshuffled to 1/2
+            self.ref_feat = nn.Sequential(nn.PixelUnshuffle(2), conv_bn(n_in, refine, k=1))
+            self.ref_net = nn.Sequential(conv_bn(refine + c2, refine), conv_bn(refine, refine))
+            self.ref_head = nn.Conv2d(refine, 1, 3, 1, 1)
+            nn.init.zeros_(self.ref_head.weight)
+            nn.init.zeros_(self.ref_head.bias)  # type: ignore[arg-type]
         self.register_buffer("mean", torch.tensor((0.485, 0.456, 0.406)).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor((0.229, 0.224, 0.225)).view(1, 3, 1, 1), persistent=False)
 
     @property
     def divisor(self) -> int:
         return 32  # the coarsest level is 1/32 of the input
+
+    def refine_parameters(self) -> list[nn.Parameter]:
+        """The refinement's parameters (empty without it): trainers give them their own group."""
+        if not self.refine:
+            return []
+        return [*self.ref_feat.parameters(), *self.ref_net.parameters(), *self.ref_head.parameters()]
 
     def freeze_for_inference(self) -> None:
         """Build the bf16, channels-last, batch-norm-folded copy that ``forward(fused=True)`` runs;
@@ -175,7 +212,25 @@ class CompletionNet(nn.Module):
         x8, r8 = self.dec8(x16, e8)
         x4, r4 = self.dec4(x8, e4)
         x2, r2 = self.dec2(x4, self.img2(img))
-        return tuple(t.float() for t in (r32, r16, r8, r4, r2, self.upmask(x2)))
+        return tuple(t.float() for t in (r32, r16, r8, r4, r2, self.upmask(x2), x2))
+
+    def _refine(
+        self, img: torch.Tensor, other: torch.Tensor, d_half: torch.Tensor, x2: torch.Tensor
+    ) -> torch.Tensor:
+        """Residual (half-res px, ``(B, 1, h2, w2)``) of ``d_half`` (the current map in half-res
+        px) from full-resolution warp errors of the other view; ``img``/``other`` normalised RGB."""
+        dt = self.ref_head.weight.dtype
+        with torch.no_grad():  # inputs only: the sampling position is detached, the images are data
+            d_full = F.interpolate(d_half.float(), scale_factor=2, mode="bilinear", align_corners=False) * 2
+            luma = img.float().mean(1, keepdim=True), other.float().mean(1, keepdim=True)
+            err = warp_errors(*luma, d_full, REFINE_RADIUS)
+            inp = torch.cat([err, img.float()], 1).to(dt)
+            if dt != torch.float32:
+                inp = inp.contiguous(memory_format=torch.channels_last)
+        x = torch.cat([self.ref_feat(inp).float(), x2.float()], 1).to(dt)
+        if dt != torch.float32:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.ref_head(self.ref_net(x)).float()
 
     def forward(
         self, inp: CompletionInputs, with_scales: bool = False, fused: bool = False
@@ -208,9 +263,17 @@ class CompletionNet(nn.Module):
             ],
             1,
         )  # (B, feat_dim + 8, h, w)
-        r32, r16, r8, r4, r2, upw = (self._fast if fused else self)._body(x, img)
+        body = self._fast if fused else self
+        r32, r16, r8, r4, r2, upw, x2 = body._body(x, img)
         base2 = _up2(base4)
         out2 = base2 + r2  # (B, 1, 2h, 2w), normalised
+        if self.refine and self.use_refine and self.upsampling != "fill":
+            if inp.other is None or inp.other.shape != inp.image.shape:
+                raise ValueError("the refinement needs the other view, shaped like the image")
+            c4, s4 = c.unsqueeze(1), s.unsqueeze(1)
+            d_half = (out2 * s4 + c4) * (SCALE / 2)  # half-res px
+            r_half = body._refine(img, (inp.other - self.mean) / self.std, d_half, x2)
+            out2 = out2 + r_half * (2 / SCALE) / s4
         if self.upsampling == "convex":
             full = convex_upsample2(out2, upw)  # (B, 1, 4h, 4w), normalised
         elif self.upsampling == "bilinear":  # the plain alternative: what the learned upsampling is worth
@@ -231,6 +294,27 @@ class CompletionNet(nn.Module):
             outs.append(to_px(base4 + r4))
             outs.append(to_px(out2))
         return CompletionOutputs(full=to_px(full), scales=outs)
+
+
+def warp_errors(ref: torch.Tensor, other: torch.Tensor, d: torch.Tensor, radius: int) -> torch.Tensor:
+    """Photometric errors ``(B, 2R+1, H, W)`` of the reference image against the other view around
+    the match ``x - d``: ``other`` is warped once to the reference (linear in x), then plane
+    ``o + R`` is the channel-mean ``|ref(x) - warped(x - o)|`` (``= other(x - d - o)`` where ``d``
+    is locally constant). ``ref``/``other`` ``(B, C, H, W)``, ``d`` ``(B, 1, H, W)`` in px of this
+    grid, ``d = x_ref - x_other``; a match outside the frame reads zero."""
+    b, c, h, w = ref.shape
+    pos = torch.arange(w, device=ref.device, dtype=d.dtype).view(1, 1, 1, w) - d + 1  # +1: zero pad
+    x0 = pos.floor()
+    frac = (pos - x0).to(ref.dtype)
+    i0 = x0.clamp_(0, w).long().expand(b, c, h, w)
+    padded_other = F.pad(other, (1, 1))
+    warped = torch.lerp(padded_other.gather(-1, i0), padded_other.gather(-1, i0 + 1), frac)
+    padded = F.pad(warped, (radius, radius))  # warped(x - o) = padded[..., x - o + R]
+    planes = [
+        (ref - padded[..., radius - o : radius - o + w]).abs().mean(1, keepdim=True)
+        for o in range(-radius, radius + 1)
+    ]
+    return torch.cat(planes, 1)
 
 
 def convex_upsample2(x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:

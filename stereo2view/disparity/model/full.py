@@ -91,6 +91,7 @@ class FullNet(nn.Module):
             reliability=torch.cat([reg_l.reliability, reg_r.reliability.flip(-1)]).detach(),
             features=torch.cat([fl, fr.flip(-1)]).detach(),
             image=torch.cat([left, right.flip(-1)]),
+            other=torch.cat([right, left.flip(-1)]),
         )
         out = self.completion(inp, with_scales=with_scales, fused=fused)
         split = CompletionOutputs(out.full[:b], [s[:b] for s in out.scales])
