@@ -222,3 +222,28 @@ def test_refinement_keeps_shift_equivariance_and_needs_the_other_view():
     torch.testing.assert_close(b[interior], (a + 20.0)[interior], atol=2e-3, rtol=0)
     with pytest.raises(ValueError, match="other view"):
         net(_inputs(w=48, seed=3))
+
+
+def test_refinement_fused_copy_and_its_strided_conv_match_the_modules():
+    torch.manual_seed(0)
+    net = CompletionNet(refine=8).eval()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.2, 0.2)
+                m.running_var.uniform_(0.5, 2.0)
+        # The stride-2 2x2 conv the refinement runs equals the module's PixelUnshuffle + 1x1 conv.
+        err, img = torch.rand(1, 5, 16, 24), torch.rand(1, 3, 16, 24)
+        conv = net.ref_feat[1][0]
+        wgt = conv.weight.view(conv.out_channels, -1, 2, 2)
+        strided = torch.nn.functional.conv2d(torch.cat([err, img], 1), wgt, stride=2)
+        torch.testing.assert_close(
+            strided, conv(torch.nn.functional.pixel_unshuffle(torch.cat([err, img], 1), 2))
+        )
+        net.freeze_for_inference()
+        inp = _with_other(_inputs(seed=5))
+        ref = net(inp).full
+        fast = net(inp, fused=True).full
+    assert (fast - ref).abs().mean() < 0.05 * ref.abs().mean()

@@ -198,7 +198,8 @@ class CompletionNet(nn.Module):
         self._fast = fused_bf16_copy(self)  # type: ignore[assignment]
 
     def _body(self, x: torch.Tensor, img: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """The learned layers: residuals at 1/32 .. 1/2 and the convex weights, all float32."""
+        """The learned layers: residuals at 1/32 .. 1/2 and the convex weights (float32), and the
+        1/2-scale features (the body's dtype)."""
         dt = self.head32.weight.dtype
         if dt != x.dtype:  # the fused copy: bf16 channels-last in, float32 out
             x = x.to(dt).contiguous(memory_format=torch.channels_last)
@@ -212,7 +213,12 @@ class CompletionNet(nn.Module):
         x8, r8 = self.dec8(x16, e8)
         x4, r4 = self.dec4(x8, e4)
         x2, r2 = self.dec2(x4, self.img2(img))
-        return tuple(t.float() for t in (r32, r16, r8, r4, r2, self.upmask(x2), x2))
+        outs = tuple(
+            t.to(torch.float32, memory_format=torch.contiguous_format) for t in (r32, r16, r8, r4, r2)
+        )
+        # The convex weights as float32 NCHW (the upsampling is twice as fast on that layout); the
+        # 1/2-scale features stay as they are for the refinement.
+        return (*outs, self.upmask(x2).to(torch.float32, memory_format=torch.contiguous_format), x2)
 
     def _refine(
         self, img: torch.Tensor, other: torch.Tensor, d_half: torch.Tensor, x2: torch.Tensor
@@ -224,12 +230,20 @@ class CompletionNet(nn.Module):
             d_full = F.interpolate(d_half.float(), scale_factor=2, mode="bilinear", align_corners=False) * 2
             luma = img.float().mean(1, keepdim=True), other.float().mean(1, keepdim=True)
             err = warp_errors(*luma, d_full, REFINE_RADIUS)
-            inp = torch.cat([err, img.float()], 1).to(dt)
-            if dt != torch.float32:
-                inp = inp.contiguous(memory_format=torch.channels_last)
-        x = torch.cat([self.ref_feat(inp).float(), x2.float()], 1).to(dt)
+        # PixelUnshuffle(2) + 1x1 conv == one stride-2 2x2 conv (channel c*4 + 2i + j of the
+        # unshuffled input is pixel (i, j) of channel c): run it per input, in float32, so that no
+        # full-resolution concatenation or layout change is made.
+        block: nn.Sequential = self.ref_feat[1]  # type: ignore[assignment]  # conv, bn, act
+        conv: nn.Conv2d = block[0]  # type: ignore[assignment]
+        wgt = conv.weight.float().view(conv.out_channels, -1, 2, 2)
+        n_err = err.shape[1]
+        y = F.conv2d(err, wgt[:, :n_err], stride=2) + F.conv2d(img.float(), wgt[:, n_err:], stride=2)
+        if conv.bias is not None:  # the fused copy: batch norm folded into the conv
+            y = y + conv.bias.float().view(1, -1, 1, 1)
+        y = y.to(dt)
         if dt != torch.float32:
-            x = x.contiguous(memory_format=torch.channels_last)
+            y = y.contiguous(memory_format=torch.channels_last)
+        x = torch.cat([block[1:](y), x2.to(dt)], 1)
         return self.ref_head(self.ref_net(x)).float()
 
     def forward(
@@ -310,11 +324,11 @@ def warp_errors(ref: torch.Tensor, other: torch.Tensor, d: torch.Tensor, radius:
     padded_other = F.pad(other, (1, 1))
     warped = torch.lerp(padded_other.gather(-1, i0), padded_other.gather(-1, i0 + 1), frac)
     padded = F.pad(warped, (radius, radius))  # warped(x - o) = padded[..., x - o + R]
-    planes = [
-        (ref - padded[..., radius - o : radius - o + w]).abs().mean(1, keepdim=True)
-        for o in range(-radius, radius + 1)
-    ]
-    return torch.cat(planes, 1)
+    out = ref.new_empty(b, 2 * radius + 1, h, w)
+    for o in range(-radius, radius + 1):
+        diff = (ref - padded[..., radius - o : radius - o + w]).abs_()
+        out[:, o + radius] = diff[:, 0] if c == 1 else diff.mean(1)
+    return out
 
 
 def convex_upsample2(x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
