@@ -29,6 +29,9 @@ def main() -> None:
     ap.add_argument("--upsampling", choices=("convex", "bilinear", "fill"), default="convex")
     ap.add_argument("--keep-semidense", action="store_true", help="stage 2 only fills the holes")
     ap.add_argument("--no-refine", action="store_true", help="skip the local-cost refinement")
+    ap.add_argument(
+        "--no-occlusion-fill", action="store_true", help="keep the completed maps where the views disagree"
+    )
     args = ap.parse_args()
     import torch
 
@@ -47,6 +50,7 @@ def main() -> None:
                 "upsampling": args.upsampling,
                 "keep_semidense": args.keep_semidense,
                 "refinement": not args.no_refine,
+                "occlusion_fill": not args.no_occlusion_fill,
             }
         },
     )
@@ -60,6 +64,7 @@ def main() -> None:
     line = {
         "step": step,
         "upsampling": args.upsampling + ("+keep" if args.keep_semidense else ""),
+        "occlusion_fill": not args.no_occlusion_fill,
         "refine": bool(ck["config"].get("completion", {}).get("refine")) and not args.no_refine,
         "seconds": round(time.time() - t, 1),
         "results": rows,

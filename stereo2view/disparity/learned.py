@@ -20,7 +20,7 @@ from ..errors import S2VError
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
-from .postprocess import fill_from_background
+from .postprocess import fill_from_background, lr_check
 from .weights import load_weights
 
 log = logging.getLogger(__name__)
@@ -131,7 +131,10 @@ class LearnedBackend:
     ``bilinear`` (to measure what the learned refinement is worth) or ``fill`` (no completion: the
     background-filled stage-1 map, to measure what stage 2 is worth). ``keep_semidense``: the
     pixels of the semi-dense map keep their stage-1 value and stage 2 only fills the holes
-    (the paper lets it overrule them). Frames above ``max_pixels``
+    (the paper lets it overrule them). ``occlusion_fill``: pixels where the completed maps of the
+    two views disagree by more than ``lr_tol`` px (occlusions, and the foreground fattening
+    beside them) take the background fill of the consistent ones, as sgbm's do; ``refinement``
+    False skips the local-cost refinement (evaluation). Frames above ``max_pixels``
     run in full-width row strips with ``overlap`` shared rows (linear blend), so memory stays
     bounded at 4K.
     """
@@ -148,6 +151,8 @@ class LearnedBackend:
         upsampling: str = "convex",
         keep_semidense: bool = False,
         refinement: bool = True,
+        occlusion_fill: bool = True,
+        lr_tol: float = 1.0,
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
@@ -175,6 +180,9 @@ class LearnedBackend:
         self.net.completion.upsampling = upsampling
         self.net.completion.keep_semidense = keep_semidense
         self.net.completion.use_refine = refinement  # evaluation: the model without its refinement
+        if lr_tol <= 0:
+            raise ValueError(f"lr_tol must be > 0, got {lr_tol}")
+        self.occlusion_fill, self.lr_tol = occlusion_fill, lr_tol
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
     def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
@@ -227,6 +235,10 @@ class LearnedBackend:
                 acc[k][y0:y1] += wy * v.astype(np.float32)
             weight[y0:y1] += wy
         out = {k: v / weight for k, v in acc.items()}
+        if self.occlusion_fill:
+            consistent = lr_check(out["d_left"], out["d_right"], self.lr_tol)
+            for key, ok in zip(("d_left", "d_right"), consistent, strict=True):
+                out[key] = fill_from_background(out[key], ok, median_ksize=0)
         lo, hi = drange.dmin, drange.dmax
         return Disparity(
             left=np.clip(out["d_left"], lo, hi).astype(np.float32),

@@ -62,3 +62,31 @@ def test_device_choice():
 def test_wrong_architecture_is_refused():
     with pytest.raises(S2VError, match="not the full model"):
         create_backend("learned", weights="semidense_v1")
+
+
+def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend, monkeypatch):
+    import torch
+
+    # Hand-made completed maps: background 2 px, a square at 10 px; the right map lacks the
+    # square's left-view fattening (columns 20..23 say 10 in the left map only).
+    h, w = 32, 64
+    d_l = np.full((h, w), 2.0, np.float32)
+    d_l[8:24, 20:40] = 10.0
+    d_r = np.full((h, w), 2.0, np.float32)
+    d_r[8:24, 14:30] = 10.0  # the square seen from the right: x_R = x_L - 10, from column 24
+    ones = np.ones((h, w), np.float32)
+    run = {
+        "d_left": d_l,
+        "d_right": d_r,
+        "r_left": ones,
+        "r_right": ones,
+        "valid_left": ones > 0,
+        "valid_right": ones > 0,
+    }
+    monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v) for k, v in run.items()})
+    pair, _ = synthetic_pair(w, h, DisparityRange(-16, 16))
+    filled = backend.estimate(pair, DisparityRange(-16, 16))
+    assert np.all(filled.left[8:24, 20:24] == 2.0)  # fattening: inconsistent, filled from the background
+    assert np.all(filled.left[8:24, 24:40] == 10.0)  # the consistent square stays
+    monkeypatch.setattr(backend, "occlusion_fill", False)
+    assert np.all(backend.estimate(pair, DisparityRange(-16, 16)).left[8:24, 20:24] == 10.0)
