@@ -19,8 +19,9 @@ import torch.nn.functional as F
 from ..errors import S2VError
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
+from .model.completion import fill_background_torch
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
-from .postprocess import fill_from_background, lr_check
+from .postprocess import fill_from_background
 from .weights import load_weights
 
 log = logging.getLogger(__name__)
@@ -227,6 +228,8 @@ class LearnedBackend:
         weight = np.zeros((h, 1), np.float32)
         for y0, y1 in strips:
             run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
+            if self.occlusion_fill:  # row-wise, so a strip at a time is the same as the frame
+                run["d_left"], run["d_right"] = fill_inconsistent(run["d_left"], run["d_right"], self.lr_tol)
             res = {k: v.cpu().numpy() for k, v in run.items()}
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
             for k, v in res.items():
@@ -235,10 +238,6 @@ class LearnedBackend:
                 acc[k][y0:y1] += wy * v.astype(np.float32)
             weight[y0:y1] += wy
         out = {k: v / weight for k, v in acc.items()}
-        if self.occlusion_fill:
-            consistent = lr_check(out["d_left"], out["d_right"], self.lr_tol)
-            for key, ok in zip(("d_left", "d_right"), consistent, strict=True):
-                out[key] = fill_from_background(out[key], ok, median_ksize=0)
         lo, hi = drange.dmin, drange.dmax
         return Disparity(
             left=np.clip(out["d_left"], lo, hi).astype(np.float32),
@@ -251,6 +250,31 @@ class LearnedBackend:
             backend=self.name,
             version=self.version,
         )
+
+
+def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int) -> torch.Tensor:
+    """``|d_ref(x) - d_other(x + sign * d_ref(x))|`` (linear lookup along the row), ``inf`` where
+    the match falls outside the image; ``(H, W)`` maps without NaN. Left reference: ``sign=-1``
+    (the match of ``x`` is ``x - d``), right reference ``+1``; as :func:`~.postprocess.lr_error`."""
+    w = d_ref.shape[-1]
+    pos = torch.arange(w, device=d_ref.device, dtype=d_ref.dtype) + sign * d_ref
+    inside = (pos >= -0.5) & (pos <= w - 0.5)
+    pos = pos.clamp(0, w - 1)
+    x0 = pos.floor()
+    i0 = x0.long()
+    v = torch.lerp(d_other.gather(-1, i0), d_other.gather(-1, (i0 + 1).clamp(max=w - 1)), pos - x0)
+    return torch.where(inside, (d_ref - v).abs(), torch.full_like(d_ref, float("inf")))
+
+
+def fill_inconsistent(
+    d_left: torch.Tensor, d_right: torch.Tensor, tol: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px) replaced
+    by the row-wise background fill of the consistent ones (the farther bordering value)."""
+    ok_l = lr_error_torch(d_left, d_right, -1) <= tol
+    ok_r = lr_error_torch(d_right, d_left, +1) <= tol
+    filled = fill_background_torch(torch.stack([d_left, d_right]), torch.stack([ok_l, ok_r]))
+    return filled[0], filled[1]
 
 
 def _strip_weights(y0: int, y1: int, height: int, overlap: int) -> np.ndarray:

@@ -90,3 +90,21 @@ def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend
     assert np.all(filled.left[8:24, 24:40] == 10.0)  # the consistent square stays
     monkeypatch.setattr(backend, "occlusion_fill", False)
     assert np.all(backend.estimate(pair, DisparityRange(-16, 16)).left[8:24, 20:24] == 10.0)
+
+
+def test_torch_left_right_error_matches_the_numpy_one():
+    import torch
+
+    from stereo2view.disparity.learned import lr_error_torch
+    from stereo2view.disparity.postprocess import lr_error
+
+    rng = np.random.default_rng(1)
+    d_l = rng.uniform(-8, 12, (20, 50)).astype(np.float32)
+    d_r = (d_l + rng.normal(0, 1, d_l.shape)).astype(np.float32)
+    ref_l, ref_r = lr_error(d_l, d_r)
+    got_l = lr_error_torch(torch.from_numpy(d_l), torch.from_numpy(d_r), -1).numpy()
+    got_r = lr_error_torch(torch.from_numpy(d_r), torch.from_numpy(d_l), +1).numpy()
+    for ref, got in ((ref_l, got_l), (ref_r, got_r)):
+        assert (np.isinf(ref) == np.isinf(got)).all()
+        fin = np.isfinite(ref)
+        np.testing.assert_allclose(got[fin], ref[fin], atol=1e-4)
