@@ -5,8 +5,9 @@
 
 Prints JSON:
 * ``stages_s``: features (both views), correlation + regression (both reference views), completion
-  + refinement (both views, one batch), and the whole ``LearnedBackend.estimate`` (strips, clamps,
-  masks), best of ``--repeat``;
+  with its convex upsampling (both views, one batch), the local-cost refinement (the difference
+  with it switched off), the occlusion fill, and the whole ``LearnedBackend.estimate`` (strips,
+  clamps, masks), best of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
   bf16 2048^3 matmuls) and ``floor_s``: the time the FLOPs imply at that rate;
@@ -31,7 +32,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from stereo2view.disparity.base import create_backend
-from stereo2view.disparity.learned import _to_tensor
+from stereo2view.disparity.learned import _to_tensor, fill_inconsistent
 from stereo2view.disparity.model.semidense import candidate_range
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -85,6 +86,12 @@ def main() -> None:
             return net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=True)
 
         t_comp = _best(complete, a.repeat)
+        net.completion.use_refine = False
+        t_comp_only = _best(complete, a.repeat)
+        net.completion.use_refine = True
+        c = complete()
+        d_l, d_r = c.left.full[0], c.right_mirrored.full[0].flip(-1)
+        t_fill = _best(lambda: fill_inconsistent(d_l, d_r, be.lr_tol), a.repeat)
         with FlopCounterMode(display=False) as fc_feat:
             s1.extract(lt)
         with FlopCounterMode(display=False) as fc_comp:
@@ -111,7 +118,9 @@ def main() -> None:
         "stages_s": {
             "features_both_views": round(t_feat, 3),
             "correlation_regression_both": round(t_corr, 3),
-            "completion_refinement_both": round(t_comp, 3),
+            "completion_both": round(t_comp_only, 3),
+            "refinement_both": round(t_comp - t_comp_only, 3) if net.completion.refine else 0.0,
+            "occlusion_fill_both": round(t_fill, 3),
             "backend_estimate": round(t_all, 3),
         },
         "gflop": {k: round(v, 2) for k, v in gflop.items()},

@@ -30,6 +30,14 @@ def main() -> None:
     ap.add_argument("--keep-semidense", action="store_true", help="stage 2 only fills the holes")
     ap.add_argument("--no-refine", action="store_true", help="skip the local-cost refinement")
     ap.add_argument(
+        "--propagation",
+        type=int,
+        nargs=2,
+        default=(3, 1),
+        metavar=("HALF", "FULL"),
+        help="census propagation rounds at half and full resolution (0 0: off)",
+    )
+    ap.add_argument(
         "--no-occlusion-fill", action="store_true", help="keep the completed maps where the views disagree"
     )
     args = ap.parse_args()
@@ -51,6 +59,7 @@ def main() -> None:
                 "keep_semidense": args.keep_semidense,
                 "refinement": not args.no_refine,
                 "occlusion_fill": not args.no_occlusion_fill,
+                "propagation": tuple(args.propagation),
             }
         },
     )
@@ -65,6 +74,7 @@ def main() -> None:
         "step": step,
         "upsampling": args.upsampling + ("+keep" if args.keep_semidense else ""),
         "occlusion_fill": not args.no_occlusion_fill,
+        "propagation": args.propagation,
         "refine": bool(ck["config"].get("completion", {}).get("refine")) and not args.no_refine,
         "seconds": round(time.time() - t, 1),
         "results": rows,

@@ -22,6 +22,7 @@ from .base import register_backend
 from .model.completion import fill_background_torch
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
 from .postprocess import fill_from_background
+from .propagation import propagate_views
 from .weights import load_weights
 
 log = logging.getLogger(__name__)
@@ -134,7 +135,10 @@ class LearnedBackend:
     pixels of the semi-dense map keep their stage-1 value and stage 2 only fills the holes
     (the paper lets it overrule them). ``occlusion_fill``: pixels where the completed maps of the
     two views disagree by more than ``lr_tol`` px (occlusions, and the foreground fattening
-    beside them) take the background fill of the consistent ones, as sgbm's do; ``refinement``
+    beside them) take the background fill of the consistent ones, as sgbm's do; before that,
+    census hypothesis propagation (:mod:`.propagation`; ``propagation`` = rounds at half and at
+    full resolution, ``(0, 0)`` = off) lets each pixel take a neighbour's value where its match
+    fits better (fattened edges); ``refinement``
     False skips the local-cost refinement (evaluation). Frames above ``max_pixels``
     run in full-width row strips with ``overlap`` shared rows (linear blend), so memory stays
     bounded at 4K.
@@ -154,6 +158,7 @@ class LearnedBackend:
         refinement: bool = True,
         occlusion_fill: bool = True,
         lr_tol: float = 1.0,
+        propagation: tuple[int, int] = (3, 1),
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
@@ -183,7 +188,11 @@ class LearnedBackend:
         self.net.completion.use_refine = refinement  # evaluation: the model without its refinement
         if lr_tol <= 0:
             raise ValueError(f"lr_tol must be > 0, got {lr_tol}")
-        self.occlusion_fill, self.lr_tol = occlusion_fill, lr_tol
+        if len(propagation) != 2 or min(propagation) < 0:
+            raise ValueError(
+                f"propagation must be (half-resolution rounds, full-resolution rounds), got {propagation}"
+            )
+        self.occlusion_fill, self.lr_tol, self.propagation = occlusion_fill, lr_tol, propagation
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
     def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
@@ -228,6 +237,11 @@ class LearnedBackend:
         weight = np.zeros((h, 1), np.float32)
         for y0, y1 in strips:
             run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
+            if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
+                g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
+                d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
+                d_l, d_r = propagate_views(g_l, g_r, d_l, d_r, *self.propagation)
+                run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
             if self.occlusion_fill:  # row-wise, so a strip at a time is the same as the frame
                 run["d_left"], run["d_right"] = fill_inconsistent(run["d_left"], run["d_right"], self.lr_tol)
             res = {k: v.cpu().numpy() for k, v in run.items()}

@@ -84,6 +84,7 @@ def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend
         "valid_right": ones > 0,
     }
     monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v) for k, v in run.items()})
+    monkeypatch.setattr(backend, "propagation", (0, 0))  # the fill alone (propagation: its own tests)
     pair, _ = synthetic_pair(w, h, DisparityRange(-16, 16))
     filled = backend.estimate(pair, DisparityRange(-16, 16))
     assert np.all(filled.left[8:24, 20:24] == 2.0)  # fattening: inconsistent, filled from the background

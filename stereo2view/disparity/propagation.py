@@ -1,0 +1,139 @@
+"""Hypothesis propagation: each pixel takes, among the disparities of its neighbours, the one whose
+match in the other view looks most alike (census cost aggregated over a window).
+
+A dense map from a 1/4-scale network is right in most places but fattened at depth edges (a
+background pixel beside an object carries the object's disparity) and blocky in thin structures.
+The right value is usually held by a pixel a few px away; photometric evidence tells which. This
+is PatchMatch-style spatial propagation without random search: candidates are the current map at
+fixed offsets, the cost is the Hamming distance of 5x5 census signatures (robust to gain and
+exposure differences between the views), summed over a ``window`` box, and each round keeps the
+cheapest candidate per pixel. Rounds at half resolution reach twice as far; the full-resolution
+rounds then settle the edges. Only values already in the map are proposed, so the map's range is
+kept and no search range is involved.
+
+Convention: ``d = x_ref - x_other`` in px; the reference pixel ``x`` matches the other view at
+``x - d``. A right-referenced map is handled as the mirrored problem (``flip(right)`` as the
+reference, ``flip(left)`` as the other view), which has the same sign. Arrays are numpy
+``(H, W)``: grey images float32 (any common scale), maps float32 px.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+CENSUS_RADIUS = 2  # 5x5 signatures: 24 bits
+MAX_COST = 4 * CENSUS_RADIUS * (CENSUS_RADIUS + 1)  # every bit differs (a match outside the view)
+# Horizontal offsets reach across a fattened band of up to 16 px (32 at half resolution); two
+# vertical ones let a value travel along thin horizontal structures.
+OFFSETS: tuple[tuple[int, int], ...] = (
+    (0, 0),
+    *((s * k, 0) for k in (2, 4, 8, 16) for s in (-1, 1)),
+    (0, -4),
+    (0, 4),
+)
+_PAD = 16  # >= the largest offset
+
+
+def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
+    """``(H, W)`` image -> ``(H, W)`` int32 census signatures: bit ``k`` set where the ``k``-th
+    neighbour of the ``(2r+1)^2`` window (centre excluded, row-major) is brighter than the centre.
+    Borders replicate."""
+    g = np.ascontiguousarray(grey, dtype=np.float32)
+    h, w = g.shape
+    p = np.pad(g, radius, mode="edge")
+    sig = np.zeros((h, w), np.int32)
+    bit = 0
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            if dy == 0 and dx == 0:
+                continue
+            brighter = p[radius + dy : radius + dy + h, radius + dx : radius + dx + w] > g
+            sig |= brighter.astype(np.int32) << bit
+            bit += 1
+    return sig
+
+
+def propagate(c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int, rounds: int) -> np.ndarray:
+    """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
+    ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view."""
+    if c_ref.shape != d.shape or c_other.shape != d.shape:
+        raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"window must be odd and >= 1, got {window}")
+    h, w = d.shape
+    other_f = c_other.astype(np.float32)  # exact below 2^24: remap reads it without loss
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
+    d = np.ascontiguousarray(d, dtype=np.float32)
+    for _ in range(rounds):
+        padded = np.pad(d, _PAD, mode="edge")
+        best = d.copy()
+        best_cost = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)
+        for dx, dy in OFFSETS:
+            cand = np.ascontiguousarray(padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w])
+            sig = cv2.remap(
+                other_f, xs - cand, ys, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0
+            )
+            cost = np.bitwise_count(np.bitwise_xor(c_ref, sig.astype(np.int32))).astype(np.uint16)
+            cost[sig < 0] = MAX_COST
+            cost = cv2.boxFilter(
+                cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
+            )
+            take = cost < best_cost  # ties keep the earlier candidate: the pixel's own value first
+            np.copyto(best, cand, where=take)
+            np.copyto(best_cost, cost, where=take)
+        d = best
+    return d
+
+
+def _both(
+    g_l: np.ndarray, g_r: np.ndarray, d_l: np.ndarray, d_r: np.ndarray, window: int, rounds: int
+) -> tuple[np.ndarray, np.ndarray]:
+    c_l, c_r = census(g_l), census(g_r)
+    new_l = propagate(c_l, c_r, d_l, window, rounds)
+    # The mirrored problem with the signatures flipped: mirroring permutes the census bits of both
+    # views alike, which leaves every Hamming distance unchanged.
+    new_r = propagate(c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy(), window, rounds)[:, ::-1]
+    return new_l, np.ascontiguousarray(new_r)
+
+
+def propagate_views(
+    left: np.ndarray,
+    right: np.ndarray,
+    d_left: np.ndarray,
+    d_right: np.ndarray,
+    half_rounds: int = 3,
+    full_rounds: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes; only the pixels whose
+    value changed there take the new one, so the others keep their sub-pixel detail), then
+    ``full_rounds`` at full resolution (7x7 boxes). ``left``/``right`` grey ``(H, W)`` views,
+    ``d_left`` left-referenced, ``d_right`` right-referenced, px."""
+    for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
+        if a.ndim != 2 or a.shape != d_left.shape:
+            raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
+    h, w = d_left.shape
+    d_l = np.array(d_left, dtype=np.float32)  # copies: the inputs are never written
+    d_r = np.array(d_right, dtype=np.float32)
+    if half_rounds and h >= 16 and w >= 16:
+        size = (w // 2, h // 2)
+
+        def down(a: np.ndarray, interp: int) -> np.ndarray:
+            return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), size, interpolation=interp)
+
+        old_l, old_r = down(d_l, cv2.INTER_NEAREST) / 2, down(d_r, cv2.INTER_NEAREST) / 2
+        new_l, new_r = _both(
+            down(left, cv2.INTER_AREA),
+            down(right, cv2.INTER_AREA),
+            old_l,
+            old_r,
+            window=5,
+            rounds=half_rounds,
+        )
+        for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
+            changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+            np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
+    if full_rounds:
+        d_l, d_r = _both(left, right, d_l, d_r, window=7, rounds=full_rounds)
+    return d_l, d_r

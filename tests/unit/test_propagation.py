@@ -1,0 +1,70 @@
+"""Census hypothesis propagation: signatures, edge repair on a fattened map, both views, bounds."""
+
+import numpy as np
+import pytest
+
+from stereo2view.disparity.propagation import MAX_COST, census, propagate_views
+
+
+def _scene(h=64, w=160, d_bg=2, d_fg=10, x0=60, x1=100, seed=0):
+    """Left/right grey views of a textured background at ``d_bg`` and a textured square at ``d_fg``
+    (columns ``x0:x1`` of the left view, rows 16:48), and the exact left/right maps."""
+    rng = np.random.default_rng(seed)
+    bg = rng.random((h, w + 32), dtype=np.float32)
+    fg = rng.random((h, w + 32), dtype=np.float32)
+    rows = slice(16, 48)
+    left = bg[:, :w].copy()
+    left[rows, x0:x1] = fg[rows, x0:x1]
+    right = np.empty((h, w), np.float32)
+    xs = np.arange(w)
+    right[:] = bg[:, xs + d_bg]  # right(x) = left(x + d)
+    in_fg = (xs + d_fg >= x0) & (xs + d_fg < x1)
+    right[rows, in_fg] = fg[rows, (xs + d_fg)[in_fg]]
+    d_l = np.full((h, w), float(d_bg), np.float32)
+    d_l[rows, x0:x1] = d_fg
+    d_r = np.full((h, w), float(d_bg), np.float32)
+    d_r[rows, x0 - d_fg : x1 - d_fg] = d_fg
+    return left, right, d_l, d_r
+
+
+def test_census_bits():
+    img = np.zeros((5, 5), np.float32)
+    assert census(img)[2, 2] == 0  # nothing brighter than the centre
+    img[:] = 1.0
+    img[2, 2] = 0.0
+    assert bin(int(census(img)[2, 2])).count("1") == MAX_COST == 24  # every neighbour brighter
+
+
+def test_fattened_edges_are_repaired_in_both_views():
+    left, right, gt_l, gt_r = _scene()
+    fat_l, fat_r = gt_l.copy(), gt_r.copy()
+    # The square bleeds 8 px into the background on the side where that background is visible in
+    # the other view (right of it in the left view, left of it in the right view; the other sides
+    # are occlusions, which no photometric cost can settle: the occlusion fill handles them).
+    fat_l[16:48, 100:108] = 10.0
+    fat_r[16:48, 42:50] = 10.0
+    new_l, new_r = propagate_views(left, right, fat_l, fat_r)
+    # Repaired beyond the cost window's half-width (3 px) from the true edge; closer, a window
+    # that straddles the edge may still prefer the square (the fattening of any window cost).
+    band = (slice(18, 46), slice(103, 108))
+    band_r = (slice(18, 46), slice(42, 47))
+    assert (new_l[band] == 2.0).mean() > 0.9 and (fat_l[band] == 2.0).mean() == 0
+    assert (new_r[band_r] == 2.0).mean() > 0.9
+    inner = (slice(20, 44), slice(64, 96))
+    assert (new_l[inner] == 10.0).all()  # what was right stays
+
+
+def test_only_existing_values_and_off_switch():
+    left, right, gt_l, gt_r = _scene(seed=1)
+    noisy = gt_l + np.random.default_rng(2).normal(0, 0.3, gt_l.shape).astype(np.float32)
+    new_l, _ = propagate_views(left, right, noisy, gt_r)
+    assert np.isin(new_l, noisy).all()  # proposals are values of the map itself
+    same_l, same_r = propagate_views(left, right, noisy, gt_r, half_rounds=0, full_rounds=0)
+    np.testing.assert_array_equal(same_l, noisy)
+    np.testing.assert_array_equal(same_r, gt_r)
+
+
+def test_shapes_are_checked():
+    left, right, d_l, d_r = _scene()
+    with pytest.raises(ValueError, match="d_right"):
+        propagate_views(left, right, d_l, d_r[:, :-1])
