@@ -71,6 +71,9 @@ def register(subparsers) -> None:
         metavar="C",
         help="add the local-cost refinement with C channels to a net that lacks it (0: as saved)",
     )
+    f.add_argument(
+        "--ema", type=float, default=0.999, help="per-step decay of the exported weight average (0: none)"
+    )
     f.add_argument("--seed", type=int, default=1)
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--workers", type=int, default=1, help="data-generation processes")
@@ -126,6 +129,7 @@ def run_full(args) -> int:
         completion_lr=args.completion_lr,
         lr_half_every=args.lr_half_every,
         refine=args.refine,
+        ema=args.ema,
         textures=args.textures,
         seed=args.seed,
         threads=args.threads,

@@ -163,7 +163,7 @@ class LearnedBackend:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = (
-                ck["model"],
+                ck.get("ema", ck["model"]),  # the weight average where the run keeps one
                 {"arch": ck.get("arch"), "config": ck["config"], "sha256": f"step{ck['step']:07d}"},
             )
         else:

@@ -10,10 +10,15 @@ Resumable and accumulating: ``<out>/last.pt`` holds the model, the optimiser, th
 time, the torch RNG state and the data-stream position (batch ``i`` depends only on ``(seed, i)``),
 so a resumed run continues the same stream. ``<out>/log.csv`` has the loss terms per step and
 ``<out>/val.csv`` dense bad-2 on a fixed synthetic validation set (never on dev data).
+
+An exponential moving average of the weights (``ema``, decay per step; buffers copied) is kept
+beside them and saved as ``"ema"``: with constant learning rates the raw weights wander between
+checkpoints, the average does not. Validation, export and checkpoint evaluation use it.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import signal
@@ -65,6 +70,7 @@ class FullTrainConfig:
     plain_bg_prob: float = 0.1
     lr_half_every: int = 0  # steps; 0 = constant learning rates
     refine: int = 0  # channels of the local-cost refinement; > 0 adds it to a net that lacks it
+    ema: float = 0.999  # decay of the weight average (0: none)
 
 
 def texture_files(kind: str) -> list[Path] | None:
@@ -117,6 +123,7 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
     stage-1 map it starts from, plus the semi-dense density."""
     from ..disparity.model.completion import fill_background_torch
 
+    was_training = net.training
     net.eval()
     acc = {"bad2": 0.0, "epe": 0.0, "bad2_fill": 0.0, "epe_fill": 0.0, "bad2_keep": 0.0, "density": 0.0}
     n = 0
@@ -136,8 +143,18 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
         acc["bad2_keep"] += float(((torch.where(keep, fill, d) - gt).abs() > 2).float().mean())
         acc["density"] += float(out.mask_left.float().mean())
         n += 1
-    net.train()
+    net.train(was_training)
     return {k: v / max(n, 1) for k, v in acc.items()}
+
+
+@torch.no_grad()
+def update_ema(avg: torch.nn.Module, net: torch.nn.Module, decay: float) -> None:
+    """``avg <- decay * avg + (1 - decay) * net`` for parameters; buffers (batch-norm statistics)
+    are copied."""
+    for a, p in zip(avg.parameters(), net.parameters(), strict=True):
+        a.lerp_(p.detach(), 1 - decay)
+    for buf, src in zip(avg.buffers(), net.buffers(), strict=True):
+        buf.copy_(src)
 
 
 def _lr_scale(step: int, cfg: FullTrainConfig) -> float:
@@ -186,6 +203,10 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         if "torch_rng" in ck:
             torch.set_rng_state(ck["torch_rng"])
         log.info("resumed from %s at step %d (%.2f h trained)", ckpt_path, step, wall / 3600)
+    ema_net = copy.deepcopy(net).eval() if cfg.ema else None
+    if ema_net is not None and ck is not None and "ema" in ck:
+        missing, _ = ema_net.load_state_dict(ck["ema"], strict=False)  # a new refinement: from net
+        log.info("weight average resumed (%d new tensors start from the model)", len(missing))
     del ck
     files = texture_files(cfg.textures)
     scene_cfg = SceneConfig(
@@ -215,6 +236,7 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         torch.save(
             {
                 "model": net.state_dict(),
+                **({"ema": ema_net.state_dict()} if ema_net is not None else {}),
                 "optim": opt.state_dict(),
                 "step": step,
                 "wall": wall,
@@ -254,6 +276,8 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
             torch.nn.utils.clip_grad_norm_(net.stage1.parameters(), 5.0)
             torch.nn.utils.clip_grad_norm_(net.completion.parameters(), 5.0)
             opt.step()
+            if ema_net is not None:
+                update_ema(ema_net, net, cfg.ema)
             step += 1
             now = time.time()
             wall += now - t_last
@@ -268,7 +292,7 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
             if step % cfg.checkpoint_every == 0:
                 save()
             if step % cfg.val_every == 0:
-                v = validate(net, val_batches)
+                v = validate(ema_net if ema_net is not None else net, val_batches)
                 _write_row(
                     cfg.out / "val.csv",
                     {"step": step, "wall_s": round(wall, 1), **{k: round(x, 5) for k, x in v.items()}},

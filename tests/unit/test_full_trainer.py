@@ -42,9 +42,26 @@ def test_resume_then_add_the_refinement(tmp_path):
     moved = [k for k in first["model"] if not torch.equal(first["model"][k], second["model"][k])]
     assert any(k.startswith("stage1.") for k in moved)  # training went on from the saved weights
     assert any(k.startswith("completion.ref_") for k in second["model"])
+    assert set(second["ema"]) == set(second["model"])  # the weight average got the refinement too
+    k = "stage1.log_scale"
+    assert not torch.equal(second["ema"][k], second["model"][k])  # an average, not a copy
 
     train_full(_cfg(tmp_path, 4))  # the saved config brings the refinement back without the flag
     third = torch.load(ck_path, weights_only=False)
     assert third["step"] == 4 and third["config"]["completion"]["refine"] == 8
     log_steps = [int(line.split(",")[0]) for line in (tmp_path / "log.csv").read_text().splitlines()[1:]]
     assert log_steps == [1, 2, 3, 4]
+
+
+def test_weight_average_update():
+    from stereo2view.training.full_trainer import update_ema
+
+    net, avg = torch.nn.BatchNorm1d(3), torch.nn.BatchNorm1d(3)
+    with torch.no_grad():
+        net.weight.fill_(1.0)
+        avg.weight.fill_(0.0)
+        net.running_mean.fill_(5.0)
+    update_ema(avg, net, 0.9)
+    assert torch.allclose(avg.weight, torch.full((3,), 0.1)) and torch.equal(
+        avg.running_mean, net.running_mean
+    )

@@ -59,13 +59,15 @@ def load_weights(name: str, folder: Path | None = None) -> tuple[dict[str, torch
 def export_checkpoint(
     checkpoint: Path, name: str, dest: Path | None = None, extra: dict | None = None
 ) -> Path:
-    """Write a training checkpoint's model as ``dest/name.safetensors`` + ``name.json``."""
+    """Write a training checkpoint's model as ``dest/name.safetensors`` + ``name.json``: its
+    weight average (``"ema"``) where it has one, else the raw weights."""
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
     dest = dest or weights_dir()
     dest.mkdir(parents=True, exist_ok=True)
     tensor_path = dest / f"{name}.safetensors"
     tmp = tensor_path.with_suffix(".tmp")
-    save_file({k: v.contiguous() for k, v in ck["model"].items()}, str(tmp))
+    state = ck.get("ema", ck["model"])
+    save_file({k: v.contiguous() for k, v in state.items()}, str(tmp))
     tmp.chmod(0o644)
     tmp.replace(tensor_path)
     card = {
@@ -75,6 +77,7 @@ def export_checkpoint(
         "sha256": sha256_of(tensor_path),
         "step": ck["step"],
         "train_wall_s": round(ck.get("wall", 0.0), 1),
+        "weights": "ema" if "ema" in ck else "raw",
         "train_config": ck.get("train_config", {}),
         **(extra or {}),
     }
