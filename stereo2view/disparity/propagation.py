@@ -33,6 +33,8 @@ OFFSETS: tuple[tuple[int, int], ...] = (
     (0, 4),
 )
 _PAD = 16  # >= the largest offset
+MARGIN = 0.5  # census bits per window pixel a neighbour's value must win by (hysteresis: near-ties
+# keep the pixel's own value, so noise does not flip choices from frame to frame)
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -54,9 +56,13 @@ def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
     return sig
 
 
-def propagate(c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int, rounds: int) -> np.ndarray:
+def propagate(
+    c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int, rounds: int, margin: float = MARGIN
+) -> np.ndarray:
     """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
-    ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view."""
+    ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view. A
+    neighbour's value replaces the pixel's own only when its window cost is lower by ``margin``
+    bits per window pixel."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
@@ -69,7 +75,8 @@ def propagate(c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int
     for _ in range(rounds):
         padded = np.pad(d, _PAD, mode="edge")
         best = d.copy()
-        best_cost = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)
+        best_cost = np.full((h, w), np.iinfo(np.int32).max, np.int32)
+        handicap = 0  # the pixel's own value (the first candidate) is costed as is
         for dx, dy in OFFSETS:
             cand = np.ascontiguousarray(padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w])
             sig = cv2.remap(
@@ -80,9 +87,11 @@ def propagate(c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int
             cost = cv2.boxFilter(
                 cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
             )
-            take = cost < best_cost  # ties keep the earlier candidate: the pixel's own value first
+            total = cost.astype(np.int32) + handicap
+            handicap = round(margin * window * window)
+            take = total < best_cost  # ties keep the earlier candidate: the pixel's own value first
             np.copyto(best, cand, where=take)
-            np.copyto(best_cost, cost, where=take)
+            np.copyto(best_cost, total, where=take)
         d = best
     return d
 
