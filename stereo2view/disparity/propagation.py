@@ -19,11 +19,13 @@ reference, ``flip(left)`` as the other view), which has the same sign. Arrays ar
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 
 CENSUS_RADIUS = 2  # 5x5 signatures: 24 bits
-MAX_COST = 4 * CENSUS_RADIUS * (CENSUS_RADIUS + 1)  # every bit differs (a match outside the view)
+N_BITS = 4 * CENSUS_RADIUS * (CENSUS_RADIUS + 1)  # 24 bits a signature
 # Horizontal offsets reach across a fattened band of up to 16 px (32 at half resolution); two
 # vertical ones let a value travel along thin horizontal structures.
 OFFSETS: tuple[tuple[int, int], ...] = (
@@ -44,15 +46,20 @@ def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
     g = np.ascontiguousarray(grey, dtype=np.float32)
     h, w = g.shape
     p = np.pad(g, radius, mode="edge")
-    sig = np.zeros((h, w), np.int32)
+    n_bits = (2 * radius + 1) ** 2 - 1
+    parts = [np.zeros((h, w), np.uint8) for _ in range((n_bits + 7) // 8)]  # bytes: 4x less traffic
+    brighter = np.empty((h, w), np.bool_)
     bit = 0
     for dy in range(-radius, radius + 1):
         for dx in range(-radius, radius + 1):
             if dy == 0 and dx == 0:
                 continue
-            brighter = p[radius + dy : radius + dy + h, radius + dx : radius + dx + w] > g
-            sig |= brighter.astype(np.int32) << bit
+            np.greater(p[radius + dy : radius + dy + h, radius + dx : radius + dx + w], g, out=brighter)
+            parts[bit // 8] |= brighter.view(np.uint8) << (bit % 8)
             bit += 1
+    sig = np.zeros((h, w), np.int32)
+    for i, part in enumerate(parts):
+        sig |= part.astype(np.int32) << (8 * i)
     return sig
 
 
@@ -62,32 +69,40 @@ def propagate(
     """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
     ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view. A
     neighbour's value replaces the pixel's own only when its window cost is lower by ``margin``
-    bits per window pixel."""
+    bits per window pixel; a match outside the other view costs 8 bits or more."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
         raise ValueError(f"window must be odd and >= 1, got {window}")
     h, w = d.shape
-    other_f = c_other.astype(np.float32)  # exact below 2^24: remap reads it without loss
+    c_ref = np.ascontiguousarray(c_ref, dtype=np.int32)
+    # remap has no int32 type: the signatures go through it as two uint16 channels (a view).
+    other_u16 = np.ascontiguousarray(c_other, dtype=np.int32).view(np.uint16).reshape(h, w, 2)
     xs = np.arange(w, dtype=np.float32)[None, :]
     ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
     d = np.ascontiguousarray(d, dtype=np.float32)
     for _ in range(rounds):
         padded = np.pad(d, _PAD, mode="edge")
         best = d.copy()
-        best_cost = np.full((h, w), np.iinfo(np.int32).max, np.int32)
+        best_cost = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)
         handicap = 0  # the pixel's own value (the first candidate) is costed as is
         for dx, dy in OFFSETS:
             cand = np.ascontiguousarray(padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w])
             sig = cv2.remap(
-                other_f, xs - cand, ys, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0
-            )
-            cost = np.bitwise_count(np.bitwise_xor(c_ref, sig.astype(np.int32))).astype(np.uint16)
-            cost[sig < 0] = MAX_COST
-            cost = cv2.boxFilter(
+                other_u16,
+                xs - cand,
+                ys,
+                cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=(65535, 65535),
+            ).view(np.int32)[..., 0]
+            # A match outside the other view reads -1 (all 32 bits), never a signature (< 2^24):
+            # it costs 32 - popcount(reference) >= 8 bits with no extra pass.
+            cost = np.bitwise_count(np.bitwise_xor(c_ref, sig))
+            box = cv2.boxFilter(
                 cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
             )
-            total = cost.astype(np.int32) + handicap
+            total = box + np.uint16(handicap)  # at most 32 * window^2 + handicap: fits uint16
             handicap = round(margin * window * window)
             take = total < best_cost  # ties keep the earlier candidate: the pixel's own value first
             np.copyto(best, cand, where=take)
@@ -99,12 +114,16 @@ def propagate(
 def _both(
     g_l: np.ndarray, g_r: np.ndarray, d_l: np.ndarray, d_r: np.ndarray, window: int, rounds: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    c_l, c_r = census(g_l), census(g_r)
-    new_l = propagate(c_l, c_r, d_l, window, rounds)
-    # The mirrored problem with the signatures flipped: mirroring permutes the census bits of both
-    # views alike, which leaves every Hamming distance unchanged.
-    new_r = propagate(c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy(), window, rounds)[:, ::-1]
-    return new_l, np.ascontiguousarray(new_r)
+    # numpy runs one core per call; the two views are independent, so they run side by side
+    # (numpy and OpenCV release the GIL).
+    with ThreadPoolExecutor(2) as pool:
+        c_l, c_r = pool.map(census, (g_l, g_r))
+        left = pool.submit(propagate, c_l, c_r, d_l, window, rounds)
+        # The mirrored problem with the signatures flipped: mirroring permutes the census bits of
+        # both views alike, which leaves every Hamming distance unchanged.
+        flip = c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy()
+        right = pool.submit(propagate, *flip, window, rounds)
+        return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
 
 
 def propagate_views(

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stereo2view.disparity.propagation import MAX_COST, census, propagate_views
+from stereo2view.disparity.propagation import N_BITS, census, propagate_views
 
 
 def _scene(h=64, w=160, d_bg=2, d_fg=10, x0=60, x1=100, seed=0):
@@ -32,7 +32,7 @@ def test_census_bits():
     assert census(img)[2, 2] == 0  # nothing brighter than the centre
     img[:] = 1.0
     img[2, 2] = 0.0
-    assert bin(int(census(img)[2, 2])).count("1") == MAX_COST == 24  # every neighbour brighter
+    assert bin(int(census(img)[2, 2])).count("1") == N_BITS == 24  # every neighbour brighter
 
 
 def test_fattened_edges_are_repaired_in_both_views():
