@@ -6,8 +6,8 @@
 Prints JSON:
 * ``stages_s``: features (both views), correlation + regression (both reference views), completion
   with its convex upsampling (both views, one batch), the local-cost refinement (the difference
-  with it switched off), the occlusion fill, and the whole ``LearnedBackend.estimate`` (strips,
-  clamps, masks), best of ``--repeat``;
+  with it switched off), the census propagation, the occlusion fill, and the whole
+  ``LearnedBackend.estimate`` (strips, clamps, masks), best of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
   bf16 2048^3 matmuls) and ``floor_s``: the time the FLOPs imply at that rate;
@@ -34,6 +34,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.learned import _to_tensor, fill_inconsistent
 from stereo2view.disparity.model.semidense import candidate_range
+from stereo2view.disparity.propagation import propagate_views
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
 
@@ -92,6 +93,9 @@ def main() -> None:
         c = complete()
         d_l, d_r = c.left.full[0], c.right_mirrored.full[0].flip(-1)
         t_fill = _best(lambda: fill_inconsistent(d_l, d_r, be.lr_tol), a.repeat)
+        g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
+        n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
+        t_prop = _best(lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation), a.repeat)
         with FlopCounterMode(display=False) as fc_feat:
             s1.extract(lt)
         with FlopCounterMode(display=False) as fc_comp:
@@ -120,6 +124,7 @@ def main() -> None:
             "correlation_regression_both": round(t_corr, 3),
             "completion_both": round(t_comp_only, 3),
             "refinement_both": round(t_comp - t_comp_only, 3) if net.completion.refine else 0.0,
+            "propagation_both": round(t_prop, 3),
             "occlusion_fill_both": round(t_fill, 3),
             "backend_estimate": round(t_all, 3),
         },
