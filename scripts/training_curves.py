@@ -71,16 +71,25 @@ def full_model(run: Path, out: Path) -> None:
     if dev.exists():
         lines = [json.loads(x) for x in dev.read_text().splitlines() if x.strip()]
         keys = sorted({k for x in lines for k in x["results"] if "/learned/plain" in k})
-        for variant, style in (("convex", "o-"), ("fill", "s--")):
+
+        def variant_of(x: dict) -> str:
+            up = x.get("upsampling", "convex")
+            prop, fill = any(x.get("propagation") or ()), bool(x.get("occlusion_fill"))
+            if not (prop or fill):
+                return up
+            # the shipped chain: the network's maps after propagation and the occlusion fill
+            return "post" if prop and fill and up == "convex" else "other"
+
+        suffix = {"convex": "", "fill": ", stage 1 filled", "post": ", + propagation and occlusion fill"}
+        for variant, style in (("convex", "o-"), ("fill", "s--"), ("post", "^:")):
             for k in keys:
                 pts = [
                     (x["step"], x["results"][k]["bad2"])
                     for x in lines
-                    if k in x["results"] and x.get("upsampling", "convex") == variant
+                    if k in x["results"] and variant_of(x) == variant and x.get("refine") is not False
                 ]
                 if pts:
-                    name = k.split("/")[0] + ("" if variant == "convex" else ", stage 1 filled")
-                    axes[2].plot(*zip(*pts, strict=True), style, label=name)
+                    axes[2].plot(*zip(*pts, strict=True), style, label=k.split("/")[0] + suffix[variant])
         axes[2].legend(fontsize=7)
     axes[2].set_title("dev transfer check: dense bad-2 all px (%)")
     axes[2].set_xlabel("step")
