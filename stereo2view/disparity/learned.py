@@ -133,15 +133,14 @@ class LearnedBackend:
     ``bilinear`` (to measure what the learned refinement is worth) or ``fill`` (no completion: the
     background-filled stage-1 map, to measure what stage 2 is worth). ``keep_semidense``: the
     pixels of the semi-dense map keep their stage-1 value and stage 2 only fills the holes
-    (the paper lets it overrule them). ``occlusion_fill``: pixels where the completed maps of the
-    two views disagree by more than ``lr_tol`` px (occlusions, and the foreground fattening
-    beside them) take the background fill of the consistent ones, as sgbm's do; before that,
-    census hypothesis propagation (:mod:`.propagation`; ``propagation`` = rounds at half and at
-    full resolution, ``(0, 0)`` = off) lets each pixel take a neighbour's value where its match
-    fits better (fattened edges); ``refinement``
-    False skips the local-cost refinement (evaluation). Frames above ``max_pixels``
-    run in full-width row strips with ``overlap`` shared rows (linear blend), so memory stays
-    bounded at 4K.
+    (the paper lets it overrule them). ``refinement=False`` skips the local-cost refinement
+    (evaluation). After the network, census hypothesis propagation (:mod:`.propagation`;
+    ``propagation`` = rounds at half and at full resolution, ``(0, 0)`` = off) lets each pixel
+    take a neighbour's value where its match fits better (fattened edges), then
+    ``occlusion_fill``: pixels where the maps of the two views disagree by more than ``lr_tol``
+    px take the background fill of the consistent ones, as sgbm's do. Frames above
+    ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
+    memory stays bounded at 4K.
     """
 
     name = "learned"
