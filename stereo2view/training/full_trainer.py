@@ -174,7 +174,8 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         comp["refine"] = cfg.refine
     config["completion"] = comp
     net = FullNet(**config).to(cfg.device)
-    refine_ids = {id(p) for p in net.completion.refine_parameters()}
+    refine_params = net.completion.refine_parameters()
+    refine_ids = {id(p) for p in refine_params}
     groups = [
         {"params": list(net.stage1.parameters()), "lr": cfg.stage1_lr, "name": "stage1"},
         {
@@ -183,21 +184,22 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
             "name": "completion",
         },
     ]
-    refine_group = {"params": net.completion.refine_parameters(), "lr": cfg.completion_lr, "name": "refine"}
+    refine_groups = (
+        [{"params": refine_params, "lr": cfg.completion_lr, "name": "refine"}] if refine_params else []
+    )
+    # The refinement joins a trained net whose optimiser state has no group for it yet.
+    late_refine = bool(refine_groups) and ck is not None and len(ck["optim"]["param_groups"]) == len(groups)
+    opt = torch.optim.Adam(groups if late_refine else groups + refine_groups, betas=(0.9, 0.999))
     step, wall = 0, 0.0
-    if ck is None:
-        opt = torch.optim.Adam([*groups, refine_group] if refine_ids else groups, betas=(0.9, 0.999))
-    else:
+    if ck is not None:
         missing, unexpected = net.load_state_dict(ck["model"], strict=False)
         if unexpected or any(not k.startswith("completion.ref_") for k in missing):
             raise RuntimeError(
                 f"{ckpt_path}: does not fit the model (missing {missing}, unexpected {unexpected})"
             )
-        n_saved = len(ck["optim"]["param_groups"])
-        opt = torch.optim.Adam(groups if n_saved == 2 else [*groups, refine_group], betas=(0.9, 0.999))
         opt.load_state_dict(ck["optim"])
-        if n_saved == 2 and refine_ids:  # the refinement joins a trained net: zero residual to start
-            opt.add_param_group(refine_group)
+        if late_refine:  # zero residual: the run goes on from the same quality
+            opt.add_param_group(refine_groups[0])
             log.info("added the local-cost refinement (%d channels) to %s", cfg.refine, ckpt_path)
         step, wall = ck["step"], ck.get("wall", 0.0)
         if "torch_rng" in ck:

@@ -53,6 +53,18 @@ def test_convex_upsampling_keeps_constants_and_shapes():
     assert torch.allclose(y, torch.full_like(y, 4.5), atol=1e-5)
 
 
+def _perturb(net: torch.nn.Module, batch_norm: bool = False) -> None:
+    """Weights as after training (non-zero residual heads) and, with ``batch_norm``, non-trivial
+    batch-norm statistics to fold; call under ``torch.no_grad()``."""
+    for p in net.parameters():
+        p.add_(0.02 * torch.randn_like(p))
+    if batch_norm:
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.2, 0.2)
+                m.running_var.uniform_(0.5, 2.0)
+
+
 def _inputs(b=2, h=16, w=24, shift=0.0, seed=0):
     g = torch.Generator().manual_seed(seed)
     d = torch.rand(b, h, w, generator=g) * 10 - 3
@@ -90,8 +102,7 @@ def test_completion_is_shift_equivariant_with_nonzero_residuals():
     torch.manual_seed(0)
     net = CompletionNet().eval()
     with torch.no_grad():  # random non-zero residual heads, as after training
-        for p in net.parameters():
-            p.add_(0.02 * torch.randn_like(p))
+        _perturb(net)
         a = net(_inputs(seed=2)).full
         b = net(_inputs(seed=2, shift=5.0)).full  # +5 feature px = +20 input px
     torch.testing.assert_close(b, a + 20.0, atol=1e-3, rtol=0)
@@ -138,12 +149,7 @@ def test_fused_bf16_inference_copy_matches_float():
     torch.manual_seed(0)
     net = CompletionNet().eval()
     with torch.no_grad():
-        for p in net.parameters():
-            p.add_(0.02 * torch.randn_like(p))
-        for m in net.modules():  # non-trivial batch-norm statistics to fold
-            if isinstance(m, torch.nn.BatchNorm2d):
-                m.running_mean.uniform_(-0.2, 0.2)
-                m.running_var.uniform_(0.5, 2.0)
+        _perturb(net, batch_norm=True)  # non-trivial batch-norm statistics to fold
         net.freeze_for_inference()
         ref = net(_inputs(seed=4)).full
         fast = net(_inputs(seed=4), fused=True).full
@@ -206,8 +212,7 @@ def test_refinement_keeps_shift_equivariance_and_needs_the_other_view():
     torch.manual_seed(0)
     net = CompletionNet(refine=8).eval()
     with torch.no_grad():
-        for p in net.parameters():
-            p.add_(0.02 * torch.randn_like(p))
+        _perturb(net)
         inp = _with_other(_inputs(w=48, seed=3))
         a = net(inp).full
         net.use_refine = False
@@ -228,12 +233,7 @@ def test_refinement_fused_copy_and_its_strided_conv_match_the_modules():
     torch.manual_seed(0)
     net = CompletionNet(refine=8).eval()
     with torch.no_grad():
-        for p in net.parameters():
-            p.add_(0.02 * torch.randn_like(p))
-        for m in net.modules():
-            if isinstance(m, torch.nn.BatchNorm2d):
-                m.running_mean.uniform_(-0.2, 0.2)
-                m.running_var.uniform_(0.5, 2.0)
+        _perturb(net, batch_norm=True)
         # The stride-2 2x2 conv the refinement runs equals the module's PixelUnshuffle + 1x1 conv.
         err, img = torch.rand(1, 5, 16, 24), torch.rand(1, 3, 16, 24)
         conv = net.ref_feat[1][0]

@@ -154,8 +154,6 @@ class CompletionNet(nn.Module):
         self.use_refine = True  # False: skip the refinement (evaluation: what it is worth)
         self.refine = refine
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
-        if refine:
-            self.config["refine"] = refine
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
         self.enc8 = nn.Sequential(conv_bn(c4, c8, stride=2), ResBlock(c8))
         self.enc16 = nn.Sequential(conv_bn(c8, c16, stride=2), ResBlock(c16))
@@ -173,6 +171,7 @@ class CompletionNet(nn.Module):
         with torch.no_grad():  # start as a nearest-neighbour upsample (centre parent dominates)
             self.upmask.bias.view(9, 4)[4] = 8.0  # type: ignore[union-attr]
         if refine:  # registered last: checkpoints without it load with only these keys missing
+            self.config["refine"] = refine
             n_in = 4 * (2 * REFINE_RADIUS + 1 + 3)  # error planes + image, unshuffled to 1/2
             self.ref_feat = nn.Sequential(nn.PixelUnshuffle(2), conv_bn(n_in, refine, k=1))
             self.ref_net = nn.Sequential(conv_bn(refine + c2, refine), conv_bn(refine, refine))
