@@ -33,7 +33,7 @@ def main() -> None:
         "--propagation",
         type=int,
         nargs=2,
-        default=(3, 1),
+        default=(3, 2),
         metavar=("HALF", "FULL"),
         help="census propagation rounds at half and full resolution (0 0: off)",
     )

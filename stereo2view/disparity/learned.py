@@ -157,7 +157,7 @@ class LearnedBackend:
         refinement: bool = True,
         occlusion_fill: bool = True,
         lr_tol: float = 1.0,
-        propagation: tuple[int, int] = (3, 1),
+        propagation: tuple[int, int] = (3, 2),
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)

@@ -7,9 +7,11 @@ The right value is usually held by a pixel a few px away; photometric evidence t
 is PatchMatch-style spatial propagation without random search: candidates are the current map at
 fixed offsets, the cost is the Hamming distance of 5x5 census signatures (robust to gain and
 exposure differences between the views), summed over a ``window`` box, and each round keeps the
-cheapest candidate per pixel. Rounds at half resolution reach twice as far; the full-resolution
-rounds then settle the edges. Only values already in the map are proposed, so the map's range is
-kept and no search range is involved.
+cheapest candidate per pixel. Each round also proposes the pixel's own value moved by a few px
+(PatchMatch's refinement step, without randomness so that a frame always gives the same map):
+a 1/4-scale network is often off by 2-4 px on slanted and thin surfaces, where no neighbour holds
+the right value. Rounds at half resolution reach twice as far; the full-resolution rounds then
+settle the edges. No search range is involved (the caller clips the result to its own).
 
 Convention: ``d = x_ref - x_other`` in px; the reference pixel ``x`` matches the other view at
 ``x - d``. A right-referenced map is handled as the mirrored problem (``flip(right)`` as the
@@ -37,6 +39,10 @@ OFFSETS: tuple[tuple[int, int], ...] = (
 _PAD = 16  # >= the largest offset
 MARGIN = 0.5  # census bits per window pixel a neighbour's value must win by (hysteresis: near-ties
 # keep the pixel's own value, so noise does not flip choices from frame to frame)
+# Moves of the pixel's own value (px at the round's resolution, both signs) proposed each round:
+# at half resolution they reach 4 px of the full map, the full-resolution step settles the last px.
+STEPS_HALF = (1.0, 2.0)
+STEPS_FULL = (1.0,)
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -64,12 +70,19 @@ def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
 
 
 def propagate(
-    c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int, rounds: int, margin: float = MARGIN
+    c_ref: np.ndarray,
+    c_other: np.ndarray,
+    d: np.ndarray,
+    window: int,
+    rounds: int,
+    margin: float = MARGIN,
+    steps: tuple[float, ...] = (),
 ) -> np.ndarray:
     """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
-    ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view. A
-    neighbour's value replaces the pixel's own only when its window cost is lower by ``margin``
-    bits per window pixel; a match outside the other view costs 8 bits or more."""
+    ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view.
+    Candidates: the neighbours' values (``OFFSETS``) and the pixel's own value plus and minus each
+    of ``steps`` px. A candidate replaces the pixel's own value only when its window cost is lower
+    by ``margin`` bits per window pixel; a match outside the other view costs 8 bits or more."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
@@ -81,13 +94,20 @@ def propagate(
     xs = np.arange(w, dtype=np.float32)[None, :]
     ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
     d = np.ascontiguousarray(d, dtype=np.float32)
-    for _ in range(rounds):
+
+    def candidates(d: np.ndarray):
         padded = np.pad(d, _PAD, mode="edge")
+        for dx, dy in OFFSETS:  # the pixel's own value first
+            yield np.ascontiguousarray(padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w])
+        for step in steps:
+            for sign in (-1.0, 1.0):
+                yield d + np.float32(sign * step)
+
+    for _ in range(rounds):
         best = d.copy()
         best_cost = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)
         handicap = 0  # the pixel's own value (the first candidate) is costed as is
-        for dx, dy in OFFSETS:
-            cand = np.ascontiguousarray(padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w])
+        for cand in candidates(d):
             sig = cv2.remap(
                 other_u16,
                 xs - cand,
@@ -112,17 +132,23 @@ def propagate(
 
 
 def _both(
-    g_l: np.ndarray, g_r: np.ndarray, d_l: np.ndarray, d_r: np.ndarray, window: int, rounds: int
+    g_l: np.ndarray,
+    g_r: np.ndarray,
+    d_l: np.ndarray,
+    d_r: np.ndarray,
+    window: int,
+    rounds: int,
+    steps: tuple[float, ...],
 ) -> tuple[np.ndarray, np.ndarray]:
     # numpy runs one core per call; the two views are independent, so they run side by side
     # (numpy and OpenCV release the GIL).
     with ThreadPoolExecutor(2) as pool:
         c_l, c_r = pool.map(census, (g_l, g_r))
-        left = pool.submit(propagate, c_l, c_r, d_l, window, rounds)
+        left = pool.submit(propagate, c_l, c_r, d_l, window, rounds, MARGIN, steps)
         # The mirrored problem with the signatures flipped: mirroring permutes the census bits of
         # both views alike, which leaves every Hamming distance unchanged.
         flip = c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy()
-        right = pool.submit(propagate, *flip, window, rounds)
+        right = pool.submit(propagate, *flip, window, rounds, MARGIN, steps)
         return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
 
 
@@ -132,12 +158,13 @@ def propagate_views(
     d_left: np.ndarray,
     d_right: np.ndarray,
     half_rounds: int = 3,
-    full_rounds: int = 1,
+    full_rounds: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes; only the pixels whose
-    value changed there take the new one, so the others keep their sub-pixel detail), then
-    ``full_rounds`` at full resolution (7x7 boxes). ``left``/``right`` grey ``(H, W)`` views,
-    ``d_left`` left-referenced, ``d_right`` right-referenced, px."""
+    """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes, moves of
+    ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
+    their sub-pixel detail), then ``full_rounds`` at full resolution (7x7 boxes, ``STEPS_FULL``).
+    ``left``/``right`` grey ``(H, W)`` views, ``d_left`` left-referenced, ``d_right``
+    right-referenced, px."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
             raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
@@ -158,10 +185,11 @@ def propagate_views(
             old_r,
             window=5,
             rounds=half_rounds,
+            steps=STEPS_HALF,
         )
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds:
-        d_l, d_r = _both(left, right, d_l, d_r, window=7, rounds=full_rounds)
+        d_l, d_r = _both(left, right, d_l, d_r, window=7, rounds=full_rounds, steps=STEPS_FULL)
     return d_l, d_r

@@ -1,9 +1,10 @@
-"""Census hypothesis propagation: signatures, edge repair on a fattened map, both views, bounds."""
+"""Census hypothesis propagation: signatures, edge repair on a fattened map, offsets corrected by
+the steps, both views, bounds."""
 
 import numpy as np
 import pytest
 
-from stereo2view.disparity.propagation import N_BITS, census, propagate_views
+from stereo2view.disparity.propagation import N_BITS, census, propagate, propagate_views
 
 
 def _scene(h=64, w=160, d_bg=2, d_fg=10, x0=60, x1=100, seed=0):
@@ -54,11 +55,24 @@ def test_fattened_edges_are_repaired_in_both_views():
     assert (new_l[inner] == 10.0).all()  # what was right stays
 
 
-def test_only_existing_values_and_off_switch():
+def test_steps_correct_an_offset_no_neighbour_fixes():
+    left, right, gt_l, gt_r = _scene(seed=3)
+    off_l, off_r = gt_l.copy(), gt_r.copy()
+    off_l[16:48, 60:100] = 13.0  # the whole square 3 px too near: every neighbour agrees with it
+    off_r[16:48, 50:90] = 13.0
+    inner, inner_r = (slice(20, 44), slice(64, 96)), (slice(20, 44), slice(54, 86))
+    new_l, new_r = propagate_views(left, right, off_l, off_r)
+    assert (new_l[inner] == 10.0).mean() > 0.95 and (new_r[inner_r] == 10.0).mean() > 0.95
+    c_l, c_r = census(left), census(right)
+    same = propagate(c_l, c_r, off_l, window=7, rounds=2)  # no steps: neighbours only
+    assert not (same[inner] == 10.0).any()  # no neighbour holds the right value
+
+
+def test_without_steps_only_existing_values_and_off_switch():
     left, right, gt_l, gt_r = _scene(seed=1)
     noisy = gt_l + np.random.default_rng(2).normal(0, 0.3, gt_l.shape).astype(np.float32)
-    new_l, _ = propagate_views(left, right, noisy, gt_r)
-    assert np.isin(new_l, noisy).all()  # proposals are values of the map itself
+    new_l = propagate(census(left), census(right), noisy, window=7, rounds=2)
+    assert np.isin(new_l, noisy).all()  # neighbour proposals are values of the map itself
     same_l, same_r = propagate_views(left, right, noisy, gt_r, half_rounds=0, full_rounds=0)
     np.testing.assert_array_equal(same_l, noisy)
     np.testing.assert_array_equal(same_r, gt_r)
