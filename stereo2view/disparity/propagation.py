@@ -162,7 +162,7 @@ def propagate_views(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
-    their sub-pixel detail), then ``full_rounds`` at full resolution (7x7 boxes, ``STEPS_FULL``).
+    their sub-pixel detail), then ``full_rounds`` at full resolution (5x5 boxes too, ``STEPS_FULL``).
     ``left``/``right`` grey ``(H, W)`` views, ``d_left`` left-referenced, ``d_right``
     right-referenced, px."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
@@ -191,5 +191,5 @@ def propagate_views(
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds:
-        d_l, d_r = _both(left, right, d_l, d_r, window=7, rounds=full_rounds, steps=STEPS_FULL)
+        d_l, d_r = _both(left, right, d_l, d_r, window=5, rounds=full_rounds, steps=STEPS_FULL)
     return d_l, d_r

@@ -45,7 +45,7 @@ def test_fattened_edges_are_repaired_in_both_views():
     fat_l[16:48, 100:108] = 10.0
     fat_r[16:48, 42:50] = 10.0
     new_l, new_r = propagate_views(left, right, fat_l, fat_r)
-    # Repaired beyond the cost window's half-width (3 px) from the true edge; closer, a window
+    # Repaired beyond the cost window's half-width (2 px) from the true edge; closer, a window
     # that straddles the edge may still prefer the square (the fattening of any window cost).
     band = (slice(18, 46), slice(103, 108))
     band_r = (slice(18, 46), slice(42, 47))
