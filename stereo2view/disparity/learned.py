@@ -312,14 +312,24 @@ def _strip_weights(y0: int, y1: int, height: int, overlap: int) -> np.ndarray:
 class SgbmCompletedBackend(LearnedBackend):
     """The completion network's input contract is "any semi-dense map + mask + confidence +
     image": here the semi-dense map, mask and confidence come from sgbm, sampled at the feature
-    pixels' centres (input ``4j + 2``), and the stage-1 features only serve as image context."""
+    pixels' centres (input ``4j + 2``), and the stage-1 features only serve as image context.
+
+    ``keep_checked`` (default): the pixels that passed sgbm's left-right check keep sgbm's
+    full-resolution value, and the completed map only fills the others (occlusions, textureless
+    areas, mismatches); then propagation and the occlusion fill as in ``learned``. ``False``:
+    the completion may overrule them (the network only sees sgbm's map at 1/4 scale, so depth
+    edges blur: dev bad-2 worse on 4 of 5 sets).
+    """
 
     name = "sgbm-complete"
 
-    def __init__(self, weights: str = "learned_v1", device: str = "auto", **kwargs) -> None:
+    def __init__(
+        self, weights: str = "learned_v1", device: str = "auto", keep_checked: bool = True, **kwargs
+    ) -> None:
         from .sgbm import SGBMBackend
 
         super().__init__(weights, device, **kwargs)
+        self.keep_checked = keep_checked
         self.sgbm = SGBMBackend()
         self.version = f"{self.version}+{self.sgbm.version}"
 
@@ -343,9 +353,17 @@ class SgbmCompletedBackend(LearnedBackend):
         masks = (at_features(sg.valid, False), at_features(sg.valid_right, False))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
             out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, masks=masks)
+        d_l = out.left.full.float()[0, :h, :w]
+        d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
+        if self.keep_checked:  # sgbm's checked full-resolution values stand
+
+            def keep(d: torch.Tensor, valid: np.ndarray, sgbm_map: np.ndarray) -> torch.Tensor:
+                return torch.where(torch.from_numpy(valid).to(d.device), torch.from_numpy(sgbm_map).to(d), d)
+
+            d_l, d_r = keep(d_l, sg.valid, sg.left), keep(d_r, sg.valid_right, sg.right)
         return {
-            "d_left": out.left.full.float()[0, :h, :w],
-            "d_right": out.right_mirrored.full.float()[0].flip(-1)[:h, :w],
+            "d_left": d_l,
+            "d_right": d_r,
             "r_left": torch.from_numpy(sg.confidence),
             "r_right": torch.from_numpy(sg.confidence_right),
             "valid_left": torch.from_numpy(sg.valid),

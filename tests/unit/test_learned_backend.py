@@ -109,3 +109,18 @@ def test_torch_left_right_error_matches_the_numpy_one():
         assert (np.isinf(ref) == np.isinf(got)).all()
         fin = np.isfinite(ref)
         np.testing.assert_allclose(got[fin], ref[fin], atol=1e-4)
+
+
+def test_sgbm_complete_keeps_sgbm_checked_values():
+    from stereo2view.disparity.sgbm import SGBMBackend
+
+    drange = DisparityRange(-16, 16)
+    pair, _ = synthetic_pair(192, 96, drange, seed=5)
+    sg = SGBMBackend().estimate(pair, drange)
+    kw = dict(device="cpu", propagation=(0, 0), occlusion_fill=False)
+    kept = create_backend("sgbm-complete", **kw).estimate(pair, drange)
+    assert 0.2 < sg.valid.mean() < 1.0  # holes for the completion to fill
+    np.testing.assert_array_equal(kept.left[sg.valid], sg.left[sg.valid])
+    np.testing.assert_array_equal(kept.right[sg.valid_right], sg.right[sg.valid_right])
+    free = create_backend("sgbm-complete", keep_checked=False, **kw).estimate(pair, drange)
+    assert not np.array_equal(free.left[sg.valid], sg.left[sg.valid])  # the network's own values
