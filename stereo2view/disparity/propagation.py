@@ -97,20 +97,25 @@ def propagate(
 
     def candidates(d: np.ndarray):
         padded = np.pad(d, _PAD, mode="edge")
-        for dx, dy in OFFSETS:  # the pixel's own value first
-            yield np.ascontiguousarray(padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w])
+        for dx, dy in OFFSETS:  # the pixel's own value first; views, not copies
+            yield padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w]
         for step in steps:
             for sign in (-1.0, 1.0):
                 yield d + np.float32(sign * step)
 
+    handicap = np.uint16(round(margin * window * window))
+    mx = np.empty((h, w), np.float32)
     for _ in range(rounds):
         best = d.copy()
-        best_cost = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)
-        handicap = 0  # the pixel's own value (the first candidate) is costed as is
+        # ``bar``: what a candidate's window cost must be below to take the pixel: the own
+        # value's cost less the handicap, then the cost of the best other candidate so far
+        # (every other candidate carries the same handicap). Ties keep the earlier candidate.
+        bar = None
         for cand in candidates(d):
+            np.subtract(xs, cand, out=mx)
             sig = cv2.remap(
                 other_u16,
-                xs - cand,
+                mx,
                 ys,
                 cv2.INTER_NEAREST,
                 borderMode=cv2.BORDER_CONSTANT,
@@ -121,12 +126,13 @@ def propagate(
             cost = np.bitwise_count(np.bitwise_xor(c_ref, sig))
             box = cv2.boxFilter(
                 cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
-            )
-            total = box + np.uint16(handicap)  # at most 32 * window^2 + handicap: fits uint16
-            handicap = round(margin * window * window)
-            take = total < best_cost  # ties keep the earlier candidate: the pixel's own value first
+            )  # at most 32 * window^2: fits uint16
+            if bar is None:
+                bar = np.maximum(box, handicap) - handicap
+                continue
+            take = box < bar
             np.copyto(best, cand, where=take)
-            np.copyto(best_cost, total, where=take)
+            np.minimum(bar, box, out=bar)
         d = best
     return d
 
