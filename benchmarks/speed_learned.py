@@ -92,7 +92,7 @@ def main() -> None:
         net.completion.use_refine = True
         c = complete()
         d_l, d_r = c.left.full[0], c.right_mirrored.full[0].flip(-1)
-        t_fill = _best(lambda: fill_inconsistent(d_l, d_r, be.lr_tol), a.repeat)
+        t_fill = _best(lambda: fill_inconsistent(d_l, d_r, be.lr_tol, *be.speckles), a.repeat)
         g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
         n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
         t_prop = _best(lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation), a.repeat)

@@ -12,6 +12,7 @@ import logging
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -138,7 +139,9 @@ class LearnedBackend:
     ``propagation`` = rounds at half and at full resolution, ``(0, 0)`` = off) lets each pixel
     take a neighbour's value where its match fits better (fattened edges), then
     ``occlusion_fill``: pixels where the maps of the two views disagree by more than ``lr_tol``
-    px take the background fill of the consistent ones, as sgbm's do. Frames above
+    px, and speckles (connected regions under ``speckle_window`` px whose values differ from
+    their surroundings by more than ``speckle_range`` px: isolated wrong matches), take the
+    background fill of the others, as sgbm's do (the same speckle defaults). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
@@ -158,6 +161,8 @@ class LearnedBackend:
         occlusion_fill: bool = True,
         lr_tol: float = 1.0,
         propagation: tuple[int, int] = (3, 2),
+        speckle_window: int = 100,
+        speckle_range: float = 2.0,
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
@@ -192,6 +197,11 @@ class LearnedBackend:
                 f"propagation must be (half-resolution rounds, full-resolution rounds), got {propagation}"
             )
         self.occlusion_fill, self.lr_tol, self.propagation = occlusion_fill, lr_tol, propagation
+        if speckle_window < 0 or speckle_range <= 0:
+            raise ValueError(
+                f"speckle_window must be >= 0 and speckle_range > 0, got {speckle_window}, {speckle_range}"
+            )
+        self.speckles = (int(speckle_window), float(speckle_range))
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
     def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
@@ -241,8 +251,10 @@ class LearnedBackend:
                 d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
                 d_l, d_r = propagate_views(g_l, g_r, d_l, d_r, *self.propagation)
                 run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
-            if self.occlusion_fill:  # row-wise, so a strip at a time is the same as the frame
-                run["d_left"], run["d_right"] = fill_inconsistent(run["d_left"], run["d_right"], self.lr_tol)
+            if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
+                run["d_left"], run["d_right"] = fill_inconsistent(
+                    run["d_left"], run["d_right"], self.lr_tol, *self.speckles
+                )
             res = {k: v.cpu().numpy() for k, v in run.items()}
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
             for k, v in res.items():
@@ -279,13 +291,34 @@ def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int) -> tor
     return torch.where(inside, (d_ref - v).abs(), torch.full_like(d_ref, float("inf")))
 
 
+def speckle_mask(d: torch.Tensor, window: int, max_diff: float) -> torch.Tensor:
+    """``(H, W)`` bool, True on the speckles of the map ``d`` (px): 4-connected regions of fewer
+    than ``window`` pixels whose neighbours step by at most ``max_diff`` px inside the region and
+    by more at its border (OpenCV's speckle filter, in 1/16 px as sgbm runs it)."""
+    if window <= 0:
+        return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
+    q = torch.round(d.float() * 16)
+    q = (q - q.min() + 1).cpu().numpy()  # >= 1: 0 marks the speckles
+    if q.max() > np.iinfo(np.int16).max:  # a span of > 2,000 px: no speckle test
+        return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
+    a = q.astype(np.int16)
+    cv2.filterSpeckles(a, 0, window, round(16 * max_diff))
+    return torch.from_numpy(a == 0).to(d.device)
+
+
 def fill_inconsistent(
-    d_left: torch.Tensor, d_right: torch.Tensor, tol: float
+    d_left: torch.Tensor,
+    d_right: torch.Tensor,
+    tol: float,
+    speckle_window: int = 0,
+    speckle_range: float = 2.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px) replaced
-    by the row-wise background fill of the consistent ones (the farther bordering value)."""
-    ok_l = lr_error_torch(d_left, d_right, -1) <= tol
-    ok_r = lr_error_torch(d_right, d_left, +1) <= tol
+    """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px), or lies
+    on a speckle (:func:`speckle_mask`; ``speckle_window = 0``: none), replaced by the row-wise
+    background fill of the others (the farther bordering value)."""
+    spk = (speckle_window, speckle_range)
+    ok_l = (lr_error_torch(d_left, d_right, -1) <= tol) & ~speckle_mask(d_left, *spk)
+    ok_r = (lr_error_torch(d_right, d_left, +1) <= tol) & ~speckle_mask(d_right, *spk)
     filled = fill_background_torch(torch.stack([d_left, d_right]), torch.stack([ok_l, ok_r]))
     return filled[0], filled[1]
 

@@ -93,6 +93,27 @@ def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend
     assert np.all(backend.estimate(pair, DisparityRange(-16, 16)).left[8:24, 20:24] == 10.0)
 
 
+def test_speckles_are_filled_even_when_both_views_agree():
+    import torch
+
+    from stereo2view.disparity.learned import fill_inconsistent, speckle_mask
+
+    h, w = 48, 96
+    ramp = np.tile(np.linspace(-3.0, 5.0, w, dtype=np.float32), (h, 1))  # smooth: no speckle
+    d_l = ramp.copy()
+    d_l[10:15, 40:45] += 12.0  # a 25-px blob, the same in both maps (left-right consistent)
+    d_l[20:40, 60:80] += 12.0  # a 400-px region: an object, kept
+    t_l = torch.from_numpy(d_l)
+    mask = speckle_mask(t_l, 100, 2.0).numpy()
+    assert mask[10:15, 40:45].all() and mask.sum() == 25
+    assert not speckle_mask(t_l, 0, 2.0).any()  # window 0: off
+    same_l = speckle_mask(t_l + 1000.0, 100, 2.0).numpy()  # shift-free
+    np.testing.assert_array_equal(same_l, mask)
+    f_l, _ = fill_inconsistent(t_l, t_l.clone(), tol=1e9, speckle_window=100)  # no left-right failures
+    assert (f_l.numpy()[10:15, 40:45] < 6.0).all()  # the blob takes its surroundings' values
+    np.testing.assert_array_equal(f_l.numpy()[20:40, 60:80], d_l[20:40, 60:80])
+
+
 def test_torch_left_right_error_matches_the_numpy_one():
     import torch
 
