@@ -43,6 +43,8 @@ MARGIN = 0.5  # census bits per window pixel a neighbour's value must win by (hy
 # at half resolution they reach 4 px of the full map, the full-resolution step settles the last px.
 STEPS_HALF = (1.0, 2.0)
 STEPS_FULL = (1.0,)
+STEP_MARGIN = 1.0  # bits per window pixel a moved value must win by: more than a neighbour's, as a
+# value a little off always finds a slightly better match somewhere (flicker from frame to frame)
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -77,12 +79,14 @@ def propagate(
     rounds: int,
     margin: float = MARGIN,
     steps: tuple[float, ...] = (),
+    step_margin: float = STEP_MARGIN,
 ) -> np.ndarray:
     """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
     ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view.
     Candidates: the neighbours' values (``OFFSETS``) and the pixel's own value plus and minus each
     of ``steps`` px. A candidate replaces the pixel's own value only when its window cost is lower
-    by ``margin`` bits per window pixel; a match outside the other view costs 8 bits or more."""
+    by ``margin`` bits per window pixel (``step_margin`` for the moved values); a match outside the
+    other view costs 8 bits or more."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
@@ -98,12 +102,13 @@ def propagate(
     def candidates(d: np.ndarray):
         padded = np.pad(d, _PAD, mode="edge")
         for dx, dy in OFFSETS:  # the pixel's own value first; views, not copies
-            yield padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w]
+            yield padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w], 0
         for step in steps:
             for sign in (-1.0, 1.0):
-                yield d + np.float32(sign * step)
+                yield d + np.float32(sign * step), extra
 
     handicap = np.uint16(round(margin * window * window))
+    extra = max(0, round(step_margin * window * window) - int(handicap))  # on top of the handicap
     mx = np.empty((h, w), np.float32)
     for _ in range(rounds):
         best = d.copy()
@@ -111,7 +116,7 @@ def propagate(
         # value's cost less the handicap, then the cost of the best other candidate so far
         # (every other candidate carries the same handicap). Ties keep the earlier candidate.
         bar = None
-        for cand in candidates(d):
+        for cand, more in candidates(d):
             np.subtract(xs, cand, out=mx)
             sig = cv2.remap(
                 other_u16,
@@ -130,6 +135,8 @@ def propagate(
             if bar is None:
                 bar = np.maximum(box, handicap) - handicap
                 continue
+            if more:
+                box += np.uint16(more)  # at most 32 * window^2 + extra: still fits
             take = box < bar
             np.copyto(best, cand, where=take)
             np.minimum(bar, box, out=bar)
