@@ -75,8 +75,8 @@ def train(minutes: float, workers: int, batch: int) -> None:
         threads=max(1, os.cpu_count() - workers),
         batch_size=batch,
         max_hours=minutes / 60,
-        stage1_lr=2.5e-4,  # the rates the committed run continues at (model card)
-        completion_lr=5e-4,
+        stage1_lr=4e-5,  # the rates the committed run continues at (model card)
+        completion_lr=8e-5,
         checkpoint_every=500,
         val_every=2000,
     )
