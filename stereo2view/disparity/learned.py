@@ -297,8 +297,8 @@ def speckle_mask(d: torch.Tensor, window: int, max_diff: float) -> torch.Tensor:
     by more at its border (OpenCV's speckle filter, in 1/16 px as sgbm runs it)."""
     if window <= 0:
         return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
-    q = torch.round(d.float() * 16)
-    q = (q - q.min() + 1).cpu().numpy()  # >= 1: 0 marks the speckles
+    q16 = torch.round(d.float() * 16)
+    q = (q16 - q16.min() + 1).cpu().numpy()  # >= 1: 0 marks the speckles
     if q.max() > np.iinfo(np.int16).max:  # a span of > 2,000 px: no speckle test
         return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
     a = q.astype(np.int16)
