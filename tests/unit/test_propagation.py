@@ -82,3 +82,15 @@ def test_shapes_are_checked():
     left, right, d_l, d_r = _scene()
     with pytest.raises(ValueError, match="d_right"):
         propagate_views(left, right, d_l, d_r[:, :-1])
+
+
+def test_moved_values_need_their_own_margin():
+    left, right, gt_l, _ = _scene(seed=3)
+    off_l = gt_l.copy()
+    off_l[16:48, 60:100] = 11.0  # 1 px too near
+    c_l, c_r = census(left), census(right)
+    inner = (slice(20, 44), slice(64, 96))
+    fixed = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,))
+    assert (fixed[inner] == 10.0).mean() > 0.95
+    held = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), step_margin=30.0)  # > 24 bits
+    assert (held[inner] == 11.0).all()
