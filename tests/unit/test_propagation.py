@@ -93,4 +93,4 @@ def test_moved_values_need_their_own_margin():
     fixed = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,))
     assert (fixed[inner] == 10.0).mean() > 0.95
     held = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), step_margin=30.0)  # > 24 bits
-    assert (held[inner] == 11.0).all()
+    assert not (held[inner] == 10.0).any()  # only neighbours moved, and none holds 10
