@@ -24,6 +24,7 @@ from .model.completion import fill_background_torch
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
 from .postprocess import fill_from_background
 from .propagation import propagate_views
+from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .weights import load_weights
 
 log = logging.getLogger(__name__)
@@ -161,8 +162,8 @@ class LearnedBackend:
         occlusion_fill: bool = True,
         lr_tol: float = 1.0,
         propagation: tuple[int, int] = (3, 2),
-        speckle_window: int = 100,
-        speckle_range: float = 2.0,
+        speckle_window: int = SPECKLE_WINDOW,
+        speckle_range: float = SPECKLE_RANGE,
     ) -> None:
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
@@ -295,11 +296,9 @@ def speckle_mask(d: torch.Tensor, window: int, max_diff: float) -> torch.Tensor:
     """``(H, W)`` bool, True on the speckles of the map ``d`` (px): 4-connected regions of fewer
     than ``window`` pixels whose neighbours step by at most ``max_diff`` px inside the region and
     by more at its border (OpenCV's speckle filter, in 1/16 px as sgbm runs it)."""
-    if window <= 0:
-        return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
     q16 = torch.round(d.float() * 16)
     q = (q16 - q16.min() + 1).cpu().numpy()  # >= 1: 0 marks the speckles
-    if q.max() > np.iinfo(np.int16).max:  # a span of > 2,000 px: no speckle test
+    if window <= 0 or q.max() > np.iinfo(np.int16).max:  # off, or a span of > 2,000 px: no test
         return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
     a = q.astype(np.int16)
     cv2.filterSpeckles(a, 0, window, round(16 * max_diff))
@@ -311,7 +310,7 @@ def fill_inconsistent(
     d_right: torch.Tensor,
     tol: float,
     speckle_window: int = 0,
-    speckle_range: float = 2.0,
+    speckle_range: float = SPECKLE_RANGE,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px), or lies
     on a speckle (:func:`speckle_mask`; ``speckle_window = 0``: none), replaced by the row-wise
@@ -359,8 +358,6 @@ class SgbmCompletedBackend(LearnedBackend):
     def __init__(
         self, weights: str = "learned_v1", device: str = "auto", keep_checked: bool = True, **kwargs
     ) -> None:
-        from .sgbm import SGBMBackend
-
         super().__init__(weights, device, **kwargs)
         self.keep_checked = keep_checked
         self.sgbm = SGBMBackend()

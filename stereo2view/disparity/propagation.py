@@ -98,17 +98,19 @@ def propagate(
     xs = np.arange(w, dtype=np.float32)[None, :]
     ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
     d = np.ascontiguousarray(d, dtype=np.float32)
+    handicap = np.uint16(round(margin * window * window))
+    extra = max(0, round(step_margin * window * window) - int(handicap))  # on top of the handicap
 
     def candidates(d: np.ndarray):
+        """(candidate map, extra handicap) pairs: the pixel's own value first, the neighbours'
+        (views into the padded map, not copies), then the moved values."""
         padded = np.pad(d, _PAD, mode="edge")
-        for dx, dy in OFFSETS:  # the pixel's own value first; views, not copies
+        for dx, dy in OFFSETS:
             yield padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w], 0
         for step in steps:
             for sign in (-1.0, 1.0):
                 yield d + np.float32(sign * step), extra
 
-    handicap = np.uint16(round(margin * window * window))
-    extra = max(0, round(step_margin * window * window) - int(handicap))  # on top of the handicap
     mx = np.empty((h, w), np.float32)
     for _ in range(rounds):
         best = d.copy()

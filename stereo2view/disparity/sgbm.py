@@ -46,6 +46,10 @@ def to_uint8(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return out[0], out[1]
 
 
+SPECKLE_WINDOW = 100  # px: smaller regions that stand out are speckles (the learned backends too)
+SPECKLE_RANGE = 2  # px: the largest step inside a speckle region
+
+
 @register_backend("sgbm", "OpenCV semi-global block matching (classical)")
 class SGBMBackend:
     """OpenCV StereoSGBM with signed-range support, left-right check and background filling.
@@ -71,8 +75,8 @@ class SGBMBackend:
         p1: int | None = None,
         p2: int | None = None,
         uniqueness: int = 10,
-        speckle_window: int = 100,
-        speckle_range: int = 2,
+        speckle_window: int = SPECKLE_WINDOW,
+        speckle_range: int = SPECKLE_RANGE,
         mode: int = cv2.STEREO_SGBM_MODE_SGBM_3WAY,
         lr_tol: float = 1.0,
         downscale: int = 1,
