@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from ..errors import S2VError
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
+from .borders import flat_margin
 from .model.completion import fill_background_torch
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
 from .postprocess import fill_from_background
@@ -243,6 +244,8 @@ class LearnedBackend:
         h, w = pair.height, pair.width
         rows = max(64, self.max_pixels // max(w, 1))
         strips = row_strips(h, rows, self.overlap)
+        # Flat margins of the whole frame (not per strip): matches there count as outside the view.
+        margins = (flat_margin(pair.left, "right"), flat_margin(pair.right, "left"))
         acc: dict[str, np.ndarray] = {}
         weight = np.zeros((h, 1), np.float32)
         for y0, y1 in strips:
@@ -250,11 +253,11 @@ class LearnedBackend:
             if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
                 g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
                 d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
-                d_l, d_r = propagate_views(g_l, g_r, d_l, d_r, *self.propagation)
+                d_l, d_r = propagate_views(g_l, g_r, d_l, d_r, *self.propagation, margins=margins)
                 run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
             if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
                 run["d_left"], run["d_right"] = fill_inconsistent(
-                    run["d_left"], run["d_right"], self.lr_tol, *self.speckles
+                    run["d_left"], run["d_right"], self.lr_tol, *self.speckles, margins=margins
                 )
             res = {k: v.cpu().numpy() for k, v in run.items()}
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
@@ -278,13 +281,16 @@ class LearnedBackend:
         )
 
 
-def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int) -> torch.Tensor:
+def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: int = 0) -> torch.Tensor:
     """``|d_ref(x) - d_other(x + sign * d_ref(x))|`` (linear lookup along the row), ``inf`` where
-    the match falls outside the image; ``(H, W)`` maps without NaN. Left reference: ``sign=-1``
-    (the match of ``x`` is ``x - d``), right reference ``+1``; as :func:`~.postprocess.lr_error`."""
+    the match falls outside the image or within ``dead`` columns of the side it leaves by (the
+    other view's flat margin, :mod:`.borders`); ``(H, W)`` maps without NaN. Left reference:
+    ``sign=-1`` (the match of ``x`` is ``x - d``), right reference ``+1``; as
+    :func:`~.postprocess.lr_error`."""
     w = d_ref.shape[-1]
     pos = torch.arange(w, device=d_ref.device, dtype=d_ref.dtype) + sign * d_ref
-    inside = (pos >= -0.5) & (pos <= w - 0.5)
+    lo, hi = (dead, w) if sign < 0 else (0, w - dead)
+    inside = (pos >= lo - 0.5) & (pos <= hi - 0.5)
     pos = pos.clamp(0, w - 1)
     x0 = pos.floor()
     i0 = x0.long()
@@ -311,13 +317,16 @@ def fill_inconsistent(
     tol: float,
     speckle_window: int = 0,
     speckle_range: float = SPECKLE_RANGE,
+    margins: tuple[int, int] = (0, 0),
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px), or lies
     on a speckle (:func:`speckle_mask`; ``speckle_window = 0``: none), replaced by the row-wise
-    background fill of the others (the farther bordering value)."""
+    background fill of the others (the farther bordering value). ``margins``: flat-margin widths
+    at the right side of the left view and the left side of the right view (:mod:`.borders`):
+    a match there fails the check."""
     spk = (speckle_window, speckle_range)
-    ok_l = (lr_error_torch(d_left, d_right, -1) <= tol) & ~speckle_mask(d_left, *spk)
-    ok_r = (lr_error_torch(d_right, d_left, +1) <= tol) & ~speckle_mask(d_right, *spk)
+    ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~speckle_mask(d_left, *spk)
+    ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~speckle_mask(d_right, *spk)
     filled = fill_background_torch(torch.stack([d_left, d_right]), torch.stack([ok_l, ok_r]))
     return filled[0], filled[1]
 

@@ -80,13 +80,15 @@ def propagate(
     margin: float = MARGIN,
     steps: tuple[float, ...] = (),
     step_margin: float = STEP_MARGIN,
+    dead: int = 0,
 ) -> np.ndarray:
     """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
     ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view.
     Candidates: the neighbours' values (``OFFSETS``) and the pixel's own value plus and minus each
     of ``steps`` px. A candidate replaces the pixel's own value only when its window cost is lower
     by ``margin`` bits per window pixel (``step_margin`` for the moved values); a match outside the
-    other view costs 8 bits or more."""
+    other view, or in its first ``dead`` columns (a flat margin, :mod:`.borders`), costs 8 bits or
+    more."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
@@ -94,7 +96,9 @@ def propagate(
     h, w = d.shape
     c_ref = np.ascontiguousarray(c_ref, dtype=np.int32)
     # remap has no int32 type: the signatures go through it as two uint16 channels (a view).
-    other_u16 = np.ascontiguousarray(c_other, dtype=np.int32).view(np.uint16).reshape(h, w, 2)
+    other = np.array(c_other, dtype=np.int32)
+    other[:, : max(0, dead)] = -1  # reads as outside the view (below)
+    other_u16 = other.view(np.uint16).reshape(h, w, 2)
     xs = np.arange(w, dtype=np.float32)[None, :]
     ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
     d = np.ascontiguousarray(d, dtype=np.float32)
@@ -154,16 +158,17 @@ def _both(
     window: int,
     rounds: int,
     steps: tuple[float, ...],
+    margins: tuple[int, int] = (0, 0),
 ) -> tuple[np.ndarray, np.ndarray]:
     # numpy runs one core per call; the two views are independent, so they run side by side
     # (numpy and OpenCV release the GIL).
     with ThreadPoolExecutor(2) as pool:
         c_l, c_r = pool.map(census, (g_l, g_r))
-        left = pool.submit(propagate, c_l, c_r, d_l, window, rounds, MARGIN, steps)
+        left = pool.submit(propagate, c_l, c_r, d_l, window, rounds, MARGIN, steps, dead=margins[1])
         # The mirrored problem with the signatures flipped: mirroring permutes the census bits of
         # both views alike, which leaves every Hamming distance unchanged.
         flip = c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy()
-        right = pool.submit(propagate, *flip, window, rounds, MARGIN, steps)
+        right = pool.submit(propagate, *flip, window, rounds, MARGIN, steps, dead=margins[0])
         return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
 
 
@@ -174,12 +179,14 @@ def propagate_views(
     d_right: np.ndarray,
     half_rounds: int = 3,
     full_rounds: int = 2,
+    margins: tuple[int, int] = (0, 0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
     their sub-pixel detail), then ``full_rounds`` at full resolution (5x5 boxes too, ``STEPS_FULL``).
     ``left``/``right`` grey ``(H, W)`` views, ``d_left`` left-referenced, ``d_right``
-    right-referenced, px."""
+    right-referenced, px. ``margins``: widths of the flat margins (:mod:`.borders`) at the right
+    side of the left view and the left side of the right view, where matches count as outside."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
             raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
@@ -201,10 +208,13 @@ def propagate_views(
             window=5,
             rounds=half_rounds,
             steps=STEPS_HALF,
+            margins=(margins[0] // 2, margins[1] // 2),
         )
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds:
-        d_l, d_r = _both(left, right, d_l, d_r, window=5, rounds=full_rounds, steps=STEPS_FULL)
+        d_l, d_r = _both(
+            left, right, d_l, d_r, window=5, rounds=full_rounds, steps=STEPS_FULL, margins=margins
+        )
     return d_l, d_r

@@ -94,3 +94,18 @@ def test_moved_values_need_their_own_margin():
     assert (fixed[inner] == 10.0).mean() > 0.95
     held = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), step_margin=30.0)  # > 24 bits
     assert not (held[inner] == 10.0).any()  # only neighbours moved, and none holds 10
+
+
+def test_matches_in_a_dead_margin_count_as_outside():
+    left, right, gt_l, _ = _scene(seed=3)
+    off_l = gt_l.copy()
+    off_l[16:48, 60:100] = 11.0  # 1 px too near: the step repairs it where the match is live
+    c_l, c_r = census(left), census(right)
+    inner = (slice(20, 44), slice(64, 96))
+    everywhere = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), dead=160)
+    np.testing.assert_array_equal(everywhere, off_l)  # no match anywhere: nothing to prefer
+    # Dead up to column 70 of the right view: square pixels x < 80 match there (x - 10 < 70).
+    part = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), dead=70)
+    assert (part[20:44, 64:76] == 11.0).mean() > 0.95  # no step wins where both matches are dead
+    assert (part[20:44, 84:96] == 10.0).mean() > 0.95
+    assert (propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,))[inner] == 10.0).mean() > 0.95
