@@ -141,3 +141,21 @@ def test_fused_bf16_inference_matches_float32():
     fast, _ = net.infer(left, right, -4, 4, fused=True)
     agree = ((ref.disp - fast.disp).abs() < 0.25).float().mean()
     assert agree > 0.9
+
+
+def test_reliability_ignores_candidates_far_from_the_peak():
+    """A wider range adds far candidates; the peak's reliability and sub-pixel value stay put."""
+    near = torch.tensor([0.0, 1.0, 3.0, 2.0, 0.0]).view(1, 5, 1, 1)
+    # Many middling candidates beyond the window (10 poor ones between them and the peak).
+    far = torch.cat([torch.full((1, 30, 1, 1), 1.5), torch.full((1, 10, 1, 1), -30.0)], dim=1)
+    wide = torch.cat([far, near, far.flip(1)], dim=1)
+    a, b = regress(near, kmin=-2), regress(wide, kmin=-42)
+    assert math.isclose(float(a.reliability), float(b.reliability), rel_tol=1e-6)
+    assert math.isclose(float(a.disp), float(b.disp), abs_tol=1e-5)
+    # Training: the same reliability, finite gradients, a log-probability over every candidate.
+    wide.requires_grad_(True)
+    t = regress(wide, kmin=-42, keep_log_prob=True)
+    assert math.isclose(float(t.reliability), float(a.reliability), rel_tol=1e-6)
+    assert t.log_prob is not None and t.log_prob.shape == wide.shape
+    (t.reliability.sum() + t.disp.sum()).backward()
+    assert wide.grad is not None and torch.isfinite(wide.grad).all()

@@ -95,24 +95,37 @@ class Regression:
     log_prob: torch.Tensor | None = None  # (B, D, h, w), kept only for training
 
 
+RELIABILITY_WINDOW = 8  # candidates each side of the argmax (feature px: +-32 input px)
+
+
 def regress(cost: torch.Tensor, kmin: int, keep_log_prob: bool = False) -> Regression:
-    """Softmax, argmax and the 3-tap sub-pixel term over a ``(B, D, h, w)`` cost volume."""
+    """Argmax, the 3-tap sub-pixel term and the reliability over a ``(B, D, h, w)`` cost volume.
+
+    Reliability is the softmax mass of the three taps, the softmax taken over the candidates
+    within ``RELIABILITY_WINDOW`` of the argmax rather than over the whole range (method.md's
+    ``r`` when the range is that narrow): candidates far from the peak each carry little mass but
+    add up with the range width, so a wider ``--range`` would lower every pixel's confidence and
+    shrink the semi-dense map (Cones, 0..70 -> -192..192: mean r 0.75 -> 0.48 over the whole
+    range, 0.76 -> 0.72 windowed). ``log_prob`` (training) stays over the whole range."""
     n_cand = cost.shape[1]
     best, idx = cost.max(dim=1, keepdim=True)  # (B, 1, h, w)
     none_valid = torch.isinf(best)  # no candidate inside the image
-    if keep_log_prob:
-        log_p = F.log_softmax(cost.masked_fill(none_valid, 0.0), dim=1)
-        p = log_p.exp()
-    else:  # inference: one pass; columns without candidates give NaN, masked below
-        log_p = None
-        p = torch.softmax(cost, dim=1)
+    log_p = None
+    if keep_log_prob:  # training: columns without candidates read 0 so that no NaN reaches a gradient
+        cost, best = cost.masked_fill(none_valid, 0.0), best.masked_fill(none_valid, 0.0)
+        log_p = F.log_softmax(cost, dim=1)
+    # exp(cost - best): 1 at the argmax, 0 for out-of-image candidates (inference: NaN in columns
+    # without candidates, masked below).
+    k = torch.arange(n_cand, device=cost.device).view(1, n_cand, 1, 1)
+    e = torch.exp(cost - best) * ((k - idx).abs() <= RELIABILITY_WINDOW)
+    total = e.sum(dim=1, keepdim=True)  # >= 1
     # Neighbours of the argmax; candidates beyond the range ends have zero probability.
-    p_0 = p.gather(1, idx)
-    p_m = p.gather(1, (idx - 1).clamp_min(0)) * (idx > 0)
-    p_p = p.gather(1, (idx + 1).clamp_max(n_cand - 1)) * (idx < n_cand - 1)
+    p_0 = 1.0 / total
+    p_m = e.gather(1, (idx - 1).clamp_min(0)) * (idx > 0) / total
+    p_p = e.gather(1, (idx + 1).clamp_max(n_cand - 1)) * (idx < n_cand - 1) / total
     s = p_m + p_0 + p_p
     offset = (p_p - p_m) / s.clamp_min(1e-8)
-    disp = torch.where(none_valid, 0.0, idx.to(p.dtype) + kmin + offset).squeeze(1)
+    disp = torch.where(none_valid, 0.0, idx.to(cost.dtype) + kmin + offset).squeeze(1)
     r = torch.where(none_valid, 0.0, s).squeeze(1)
     return Regression(disp, r, log_p)
 
