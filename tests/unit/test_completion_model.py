@@ -30,6 +30,17 @@ def test_torch_fill_matches_the_numpy_background_fill():
         np.testing.assert_allclose(out[i], ref, atol=1e-6)
 
 
+def test_bordering_columns_agree_on_both_paths():
+    from stereo2view.disparity.model.completion import _bordering_valid
+
+    valid = torch.from_numpy(np.random.default_rng(1).random((2, 9, 31)) > 0.7)
+    valid[0, 3] = False  # a row with nothing valid
+    fast, slow = _bordering_valid(valid, via_numpy=True), _bordering_valid(valid, via_numpy=False)
+    for a, b in zip(fast, slow, strict=True):
+        assert a.dtype == b.dtype == torch.int64 and torch.equal(a, b)
+    assert (fast[0][0, 3] == -1).all() and (fast[1][0, 3] == 31).all()
+
+
 def test_fill_hand_case_and_empty_rows():
     d = torch.tensor([[[5.0, 0, 0, 2.0, 0, 9.0], [0, 0, 0, 0, 0, 0]]])
     valid = torch.tensor([[[True, False, False, True, False, True], [False] * 6]])

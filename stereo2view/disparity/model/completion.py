@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -42,18 +43,35 @@ def fill_background_torch(d: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     of its two bordering valid values, one neighbour at the frame border; rows with no valid pixel
     take the image's median valid value (0 if none). Valid pixels are unchanged."""
     b, h, w = d.shape
-    cols = torch.arange(w, device=d.device).expand(b, h, w)
-    left_idx = torch.where(valid, cols, -1).cummax(-1).values
-    right_idx = torch.where(valid, cols, w).flip(-1).cummin(-1).values.flip(-1)
+    left_idx, right_idx = _bordering_valid(valid)
     left_val = d.gather(-1, left_idx.clamp(0, w - 1))
     right_val = d.gather(-1, right_idx.clamp(max=w - 1))
     inf = torch.full_like(d, float("inf"))
     left_val = torch.where(left_idx >= 0, left_val, inf)
     right_val = torch.where(right_idx < w, right_val, inf)
     filled = torch.minimum(left_val, right_val)
-    centre, _ = robust_stats(d, valid)
-    filled = torch.where(torch.isinf(filled), centre.view(b, 1, 1).expand_as(d), filled)
+    empty = torch.isinf(filled)
+    if empty.any():  # rows without a valid pixel (rare: the median costs more than the fill)
+        centre, _ = robust_stats(d, valid)
+        filled = torch.where(empty, centre.view(b, 1, 1).expand_as(d), filled)
     return torch.where(valid, d, filled)
+
+
+def _bordering_valid(valid: torch.Tensor, via_numpy: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per pixel of ``(B, h, w)`` masks, the column of the nearest valid pixel at or left of it
+    (-1 if none) and at or right of it (``w`` if none), int64. ``via_numpy`` (default: on the
+    CPU): numpy's running max/min, several times faster than torch's ``cummax``, same result."""
+    w = valid.shape[-1]
+    if via_numpy if via_numpy is not None else valid.device.type == "cpu":
+        v = valid.numpy()
+        cols = np.arange(w, dtype=np.int32)
+        left = np.maximum.accumulate(np.where(v, cols, np.int32(-1)), axis=-1)
+        right = np.minimum.accumulate(np.where(v, cols, np.int32(w))[..., ::-1], axis=-1)[..., ::-1]
+        return torch.from_numpy(left.astype(np.int64)), torch.from_numpy(right.astype(np.int64))
+    cols_t = torch.arange(w, device=valid.device).expand(valid.shape)
+    left_t = torch.where(valid, cols_t, -1).cummax(-1).values
+    right_t = torch.where(valid, cols_t, w).flip(-1).cummin(-1).values.flip(-1)
+    return left_t, right_t
 
 
 def robust_stats(d: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
