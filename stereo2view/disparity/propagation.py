@@ -28,6 +28,7 @@ import numpy as np
 
 CENSUS_RADIUS = 2  # 5x5 signatures: 24 bits
 N_BITS = 4 * CENSUS_RADIUS * (CENSUS_RADIUS + 1)  # 24 bits a signature
+OUTSIDE_BITS = N_BITS // 2  # cost of a match outside the other view (or in its flat margin)
 # Horizontal offsets reach across a fattened band of up to 16 px (32 at half resolution); two
 # vertical ones let a value travel along thin horizontal structures.
 OFFSETS: tuple[tuple[int, int], ...] = (
@@ -87,8 +88,9 @@ def propagate(
     Candidates: the neighbours' values (``OFFSETS``) and the pixel's own value plus and minus each
     of ``steps`` px. A candidate replaces the pixel's own value only when its window cost is lower
     by ``margin`` bits per window pixel (``step_margin`` for the moved values); a match outside the
-    other view, or in its first ``dead`` columns (a flat margin, :mod:`.borders`), costs 8 bits or
-    more."""
+    other view, or in its first ``dead`` columns (a flat margin, :mod:`.borders`), costs
+    ``OUTSIDE_BITS`` a pixel, as much as a random match: a value there neither wins nor loses
+    against one that matches by chance."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
@@ -132,9 +134,10 @@ def propagate(
                 borderMode=cv2.BORDER_CONSTANT,
                 borderValue=(65535, 65535),
             ).view(np.int32)[..., 0]
-            # A match outside the other view reads -1 (all 32 bits), never a signature (< 2^24):
-            # it costs 32 - popcount(reference) >= 8 bits with no extra pass.
-            cost = np.bitwise_count(np.bitwise_xor(c_ref, sig))
+            # A match outside the other view reads -1, never a signature (< 2^24); it costs
+            # OUTSIDE_BITS, what a random match costs: no evidence either way.
+            cost = np.bitwise_count(np.bitwise_xor(c_ref, sig).view(np.uint32))
+            np.copyto(cost, np.uint8(OUTSIDE_BITS), where=sig == -1)
             box = cv2.boxFilter(
                 cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
             )  # at most 32 * window^2: fits uint16

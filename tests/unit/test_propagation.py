@@ -98,14 +98,24 @@ def test_moved_values_need_their_own_margin():
 
 def test_matches_in_a_dead_margin_count_as_outside():
     left, right, gt_l, _ = _scene(seed=3)
-    off_l = gt_l.copy()
-    off_l[16:48, 60:100] = 11.0  # 1 px too near: the step repairs it where the match is live
+    off_l = np.full_like(gt_l, 11.0)  # 1 px too near on the square; every neighbour holds the same
     c_l, c_r = census(left), census(right)
-    inner = (slice(20, 44), slice(64, 96))
     everywhere = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), dead=160)
     np.testing.assert_array_equal(everywhere, off_l)  # no match anywhere: nothing to prefer
-    # Dead up to column 70 of the right view: square pixels x < 80 match there (x - 10 < 70).
+    # Dead up to column 70 of the right view: square pixels x < 80 match there at 10 and 11 px.
     part = propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,), dead=70)
-    assert (part[20:44, 64:76] == 11.0).mean() > 0.95  # no step wins where both matches are dead
-    assert (part[20:44, 84:96] == 10.0).mean() > 0.95
-    assert (propagate(c_l, c_r, off_l, window=5, rounds=1, steps=(1.0,))[inner] == 10.0).mean() > 0.95
+    assert (part[20:44, 64:76] == 11.0).all()  # the step cannot win where both matches are dead
+    assert (part[20:44, 84:96] == 10.0).mean() > 0.95  # and does where they are live
+
+
+def test_a_match_outside_costs_the_bits_the_reference_has_not():
+    """Outside the other view a match costs OUTSIDE_BITS (12), what a random match costs."""
+    c_ref = np.array([[0, 1, 0xFFFFFF]], np.int32).repeat(3, axis=0)  # 0, 1 and 24 bits set
+    d = np.full(c_ref.shape, 100.0, np.float32)  # every match far outside
+    cand = np.zeros_like(d)  # a live match with a signature of zero bits: costs popcount(ref)
+    # Own value outside (12 bits a pixel) vs a step to 0 px (cost 0/1/24): a 1x1 window, no margin.
+    out = propagate(
+        c_ref, np.zeros_like(c_ref), d, window=1, rounds=1, margin=0.0, steps=(100.0,), step_margin=0.0
+    )
+    np.testing.assert_array_equal(out[:, :2], cand[:, :2])  # 0, 1 < 12: the live match wins
+    np.testing.assert_array_equal(out[:, 2], d[:, 2])  # 24 > 12: outside stays the cheaper
