@@ -23,7 +23,7 @@ from .base import register_backend
 from .borders import flat_margin
 from .model.completion import fill_background_torch
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
-from .postprocess import fill_from_background
+from .postprocess import FILL_MEDIAN, fill_from_background
 from .propagation import propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .weights import load_weights
@@ -318,16 +318,29 @@ def fill_inconsistent(
     speckle_window: int = 0,
     speckle_range: float = SPECKLE_RANGE,
     margins: tuple[int, int] = (0, 0),
+    median_ksize: int = FILL_MEDIAN,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px), or lies
     on a speckle (:func:`speckle_mask`; ``speckle_window = 0``: none), replaced by the row-wise
-    background fill of the others (the farther bordering value). ``margins``: flat-margin widths
-    at the right side of the left view and the left side of the right view (:mod:`.borders`):
-    a match there fails the check."""
+    background fill of the others (the farther bordering value), then a ``median_ksize`` median
+    over the replaced pixels (0 or 1: none), as sgbm's fill. ``margins``: flat-margin widths at
+    the right side of the left view and the left side of the right view (:mod:`.borders`): a
+    match there fails the check."""
+    if median_ksize not in (0, 1, 3, 5):
+        raise ValueError(f"median_ksize must be 0, 1, 3 or 5, got {median_ksize}")
     spk = (speckle_window, speckle_range)
     ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~speckle_mask(d_left, *spk)
     ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~speckle_mask(d_right, *spk)
-    filled = fill_background_torch(torch.stack([d_left, d_right]), torch.stack([ok_l, ok_r]))
+    ok = torch.stack([ok_l, ok_r])
+    filled = fill_background_torch(torch.stack([d_left, d_right]), ok)
+    if median_ksize > 1:
+        med = torch.stack(
+            [
+                torch.from_numpy(cv2.medianBlur(np.ascontiguousarray(f.float().cpu().numpy()), median_ksize))
+                for f in filled
+            ]
+        ).to(filled.device, filled.dtype)
+        filled = torch.where(ok, filled, med)
     return filled[0], filled[1]
 
 

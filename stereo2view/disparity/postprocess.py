@@ -17,7 +17,9 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["lr_error", "lr_check", "fill_from_background", "confidence_from_lr"]
+__all__ = ["FILL_MEDIAN", "lr_error", "lr_check", "fill_from_background", "confidence_from_lr"]
+
+FILL_MEDIAN = 5  # median size over the filled pixels: removes the row-to-row streaks of a row fill
 
 
 def _check_pair(d_left: np.ndarray, d_right: np.ndarray) -> None:
@@ -125,7 +127,7 @@ def _fill_rows(d: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.where(valid, d, filled)
 
 
-def fill_from_background(d: np.ndarray, valid: np.ndarray, median_ksize: int = 5) -> np.ndarray:
+def fill_from_background(d: np.ndarray, valid: np.ndarray, median_ksize: int = FILL_MEDIAN) -> np.ndarray:
     """Fill invalid disparities from the background side.
 
     Args:

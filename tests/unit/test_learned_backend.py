@@ -145,3 +145,26 @@ def test_sgbm_complete_keeps_sgbm_checked_values():
     np.testing.assert_array_equal(kept.right[sg.valid_right], sg.right[sg.valid_right])
     free = create_backend("sgbm-complete", keep_checked=False, **kw).estimate(pair, drange)
     assert not np.array_equal(free.left[sg.valid], sg.left[sg.valid])  # the network's own values
+
+
+def test_fill_median_smooths_only_the_filled_pixels():
+    import torch
+
+    from stereo2view.disparity.learned import fill_inconsistent
+
+    h, w = 40, 60
+    d_l = np.zeros((h, w), np.float32)
+    d_r = np.zeros((h, w), np.float32)
+    d_r[:, 10:19] = 5.0  # left pixels 10..18 (19 on row 15) look up 5 px: they fail the check
+    d_l[15], d_r[15] = 0.5, 0.5  # one row borders its failed run with 0.5: a one-row streak
+    d_r[15, 10:19] = 5.0
+    t_l, t_r = torch.from_numpy(d_l), torch.from_numpy(d_r)
+    raw = fill_inconsistent(t_l, t_r, 1.0, median_ksize=0)[0].numpy()
+    med = fill_inconsistent(t_l, t_r, 1.0)[0].numpy()
+    assert (raw[15, 10:20] == 0.5).all()  # the row fill streaks
+    assert (med[15, 12:18] == 0.0).all()  # the median removes it
+    outside = np.ones((h, w), bool)
+    outside[:, 10:20] = False
+    np.testing.assert_array_equal(med[outside], d_l[outside])  # checked pixels keep their values
+    with pytest.raises(ValueError, match="median_ksize"):
+        fill_inconsistent(t_l, t_r, 1.0, median_ksize=7)
