@@ -15,6 +15,7 @@ import json
 import time
 from pathlib import Path
 
+from stereo2view.disparity.learned import FINAL_MEDIAN
 from stereo2view.evaluation.disparity_eval import evaluate_disparity
 
 DEFAULT_SETS = ("middlebury2006", "middlebury2003", "motorcycle", "middlebury2014q", "kitti2015")
@@ -40,6 +41,13 @@ def main() -> None:
     ap.add_argument(
         "--no-occlusion-fill", action="store_true", help="keep the completed maps where the views disagree"
     )
+    ap.add_argument(
+        "--final-median",
+        type=int,
+        choices=(0, 3, 5),
+        default=FINAL_MEDIAN,
+        help="median over the final maps (0: off)",
+    )
     args = ap.parse_args()
     import torch
 
@@ -60,6 +68,7 @@ def main() -> None:
                 "refinement": not args.no_refine,
                 "occlusion_fill": not args.no_occlusion_fill,
                 "propagation": tuple(args.propagation),
+                "final_median": args.final_median,
             }
         },
     )
@@ -75,6 +84,7 @@ def main() -> None:
         "upsampling": args.upsampling + ("+keep" if args.keep_semidense else ""),
         "occlusion_fill": not args.no_occlusion_fill,
         "propagation": args.propagation,
+        "final_median": args.final_median,
         "refine": bool(ck["config"].get("completion", {}).get("refine")) and not args.no_refine,
         "seconds": round(time.time() - t, 1),
         "results": rows,

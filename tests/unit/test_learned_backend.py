@@ -85,6 +85,7 @@ def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend
     }
     monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v) for k, v in run.items()})
     monkeypatch.setattr(backend, "propagation", (0, 0))  # the fill alone (propagation: its own tests)
+    monkeypatch.setattr(backend, "final_median", 0)  # and without the final median (below)
     pair, _ = synthetic_pair(w, h, DisparityRange(-16, 16))
     filled = backend.estimate(pair, DisparityRange(-16, 16))
     assert np.all(filled.left[8:24, 20:24] == 2.0)  # fattening: inconsistent, filled from the background
@@ -138,7 +139,7 @@ def test_sgbm_complete_keeps_sgbm_checked_values():
     drange = DisparityRange(-16, 16)
     pair, _ = synthetic_pair(192, 96, drange, seed=5)
     sg = SGBMBackend().estimate(pair, drange)
-    kw = dict(device="cpu", propagation=(0, 0), occlusion_fill=False)
+    kw = dict(device="cpu", propagation=(0, 0), occlusion_fill=False, final_median=0)
     kept = create_backend("sgbm-complete", **kw).estimate(pair, drange)
     assert 0.2 < sg.valid.mean() < 1.0  # holes for the completion to fill
     np.testing.assert_array_equal(kept.left[sg.valid], sg.left[sg.valid])
@@ -168,3 +169,25 @@ def test_fill_median_smooths_only_the_filled_pixels():
     np.testing.assert_array_equal(med[outside], d_l[outside])  # checked pixels keep their values
     with pytest.raises(ValueError, match="median_ksize"):
         fill_inconsistent(t_l, t_r, 1.0, median_ksize=7)
+
+
+def test_final_median_removes_isolated_values_and_keeps_objects(backend, monkeypatch):
+    import torch
+
+    h, w = 32, 64
+    d = np.full((h, w), 2.0, np.float32)
+    d[8:20, 30:42] = 10.0  # an object
+    d[25, 10] = 9.0  # an isolated one-pixel choice
+    ones = np.ones((h, w), np.float32)
+    run = {"d_left": d, "d_right": d.copy(), "r_left": ones, "r_right": ones}
+    run |= {"valid_left": ones > 0, "valid_right": ones > 0}
+    monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v.copy()) for k, v in run.items()})
+    monkeypatch.setattr(backend, "propagation", (0, 0))
+    monkeypatch.setattr(backend, "occlusion_fill", False)
+    pair, _ = synthetic_pair(w, h, DisparityRange(-16, 16))
+    out = backend.estimate(pair, DisparityRange(-16, 16)).left
+    assert out[25, 10] == 2.0 and (out[10:18, 32:40] == 10.0).all()
+    monkeypatch.setattr(backend, "final_median", 0)
+    assert backend.estimate(pair, DisparityRange(-16, 16)).left[25, 10] == 9.0
+    with pytest.raises(ValueError, match="final_median"):
+        create_backend("learned", device="cpu", final_median=7)
