@@ -6,8 +6,9 @@
 Prints JSON:
 * ``stages_s``: features (both views), correlation + regression (both reference views), completion
   with its convex upsampling (both views, one batch), the local-cost refinement (the difference
-  with it switched off), the census propagation, the occlusion fill, and the whole
-  ``LearnedBackend.estimate`` (strips, clamps, masks), best of ``--repeat``;
+  with it switched off), the census propagation (with the stage-1 seeds), the occlusion fill
+  with the final median, and the whole ``LearnedBackend.estimate`` (strips, clamps, masks), best
+  of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
   bf16 2048^3 matmuls) and ``floor_s``: the time the FLOPs imply at that rate;
@@ -32,8 +33,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from stereo2view.disparity.base import create_backend
-from stereo2view.disparity.learned import _to_tensor, fill_inconsistent
-from stereo2view.disparity.model.semidense import candidate_range
+from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
+from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import propagate_views
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -92,10 +93,16 @@ def main() -> None:
         net.completion.use_refine = True
         c = complete()
         d_l, d_r = c.left.full[0], c.right_mirrored.full[0].flip(-1)
-        t_fill = _best(lambda: fill_inconsistent(d_l, d_r, be.lr_tol, *be.speckles), a.repeat)
+        t_fill = _best(
+            lambda: [
+                median_torch(m, be.final_median) for m in fill_inconsistent(d_l, d_r, be.lr_tol, *be.speckles)
+            ],
+            a.repeat,
+        )
         g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
         n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
-        t_prop = _best(lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation), a.repeat)
+        seeds = tuple(upsample_to_input(r, h, w)[0][0].float().numpy() for r in (reg_l, reg_r))
+        t_prop = _best(lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation, seeds=seeds), a.repeat)
         with FlopCounterMode(display=False) as fc_feat:
             s1.extract(lt)
         with FlopCounterMode(display=False) as fc_comp:
@@ -125,7 +132,7 @@ def main() -> None:
             "completion_both": round(t_comp_only, 3),
             "refinement_both": round(t_comp - t_comp_only, 3) if net.completion.refine else 0.0,
             "propagation_both": round(t_prop, 3),
-            "occlusion_fill_both": round(t_fill, 3),
+            "occlusion_fill_and_median_both": round(t_fill, 3),
             "backend_estimate": round(t_all, 3),
         },
         "gflop": {k: round(v, 2) for k, v in gflop.items()},

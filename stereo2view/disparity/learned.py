@@ -244,8 +244,9 @@ class LearnedBackend:
         d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
         up = {}
         for name, reg, m in (("left", reg_l, out.mask_left), ("right", reg_r, out.mask_right)):
-            _, r = upsample_to_input(reg, h, w)
+            d, r = upsample_to_input(reg, h, w)
             up[f"r_{name}"] = r[0]
+            up[f"seed_{name}"] = d[0].float()  # stage 1's own map: a propagation candidate
             m_up = F.interpolate(m[:, None].float(), scale_factor=4, mode="nearest")[0, 0, :h, :w]
             up[f"valid_{name}"] = m_up > 0.5
         return {"d_left": d_l, "d_right": d_r, **up}
@@ -264,7 +265,12 @@ class LearnedBackend:
             if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
                 g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
                 d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
-                d_l, d_r = propagate_views(g_l, g_r, d_l, d_r, *self.propagation, margins=margins)
+                seeds = None
+                if "seed_left" in run:
+                    seeds = (run["seed_left"].cpu().numpy(), run["seed_right"].cpu().numpy())
+                d_l, d_r = propagate_views(
+                    g_l, g_r, d_l, d_r, *self.propagation, margins=margins, seeds=seeds
+                )
                 run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
             if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
                 run["d_left"], run["d_right"] = fill_inconsistent(
@@ -274,7 +280,7 @@ class LearnedBackend:
                 run["d_left"], run["d_right"] = (
                     median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
                 )
-            res = {k: v.cpu().numpy() for k, v in run.items()}
+            res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_")}
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
             for k, v in res.items():
                 if k not in acc:

@@ -21,7 +21,9 @@ reference, ``flip(left)`` as the other view), which has the same sign. Arrays ar
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 
 import cv2
 import numpy as np
@@ -91,19 +93,8 @@ def propagate(
     other view, or in its first ``dead`` columns (a flat margin, :mod:`.borders`), costs
     ``OUTSIDE_BITS`` a pixel, as much as a random match: a value there neither wins nor loses
     against one that matches by chance."""
-    if c_ref.shape != d.shape or c_other.shape != d.shape:
-        raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
-    if window < 1 or window % 2 == 0:
-        raise ValueError(f"window must be odd and >= 1, got {window}")
+    c_ref, other_u16, d = _inputs(c_ref, c_other, d, window, dead)
     h, w = d.shape
-    c_ref = np.ascontiguousarray(c_ref, dtype=np.int32)
-    # remap has no int32 type: the signatures go through it as two uint16 channels (a view).
-    other = np.array(c_other, dtype=np.int32)
-    other[:, : max(0, dead)] = -1  # reads as outside the view (below)
-    other_u16 = other.view(np.uint16).reshape(h, w, 2)
-    xs = np.arange(w, dtype=np.float32)[None, :]
-    ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
-    d = np.ascontiguousarray(d, dtype=np.float32)
     handicap = np.uint16(round(margin * window * window))
     extra = max(0, round(step_margin * window * window) - int(handicap))  # on top of the handicap
 
@@ -117,40 +108,87 @@ def propagate(
             for sign in (-1.0, 1.0):
                 yield d + np.float32(sign * step), extra
 
-    mx = np.empty((h, w), np.float32)
     for _ in range(rounds):
-        best = d.copy()
-        # ``bar``: what a candidate's window cost must be below to take the pixel: the own
-        # value's cost less the handicap, then the cost of the best other candidate so far
-        # (every other candidate carries the same handicap). Ties keep the earlier candidate.
-        bar = None
-        for cand, more in candidates(d):
-            np.subtract(xs, cand, out=mx)
-            sig = cv2.remap(
-                other_u16,
-                mx,
-                ys,
-                cv2.INTER_NEAREST,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=(65535, 65535),
-            ).view(np.int32)[..., 0]
-            # A match outside the other view reads -1, never a signature (< 2^24); it costs
-            # OUTSIDE_BITS, what a random match costs: no evidence either way.
-            cost = np.bitwise_count(np.bitwise_xor(c_ref, sig).view(np.uint32))
-            np.copyto(cost, np.uint8(OUTSIDE_BITS), where=sig == -1)
-            box = cv2.boxFilter(
-                cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
-            )  # at most 32 * window^2: fits uint16
-            if bar is None:
-                bar = np.maximum(box, handicap) - handicap
-                continue
-            if more:
-                box += np.uint16(more)  # at most 32 * window^2 + extra: still fits
-            take = box < bar
-            np.copyto(best, cand, where=take)
-            np.minimum(bar, box, out=bar)
-        d = best
+        d = _choose(c_ref, other_u16, candidates(d), window, handicap)
     return d
+
+
+def adopt(
+    c_ref: np.ndarray,
+    c_other: np.ndarray,
+    d: np.ndarray,
+    seed: np.ndarray,
+    window: int = 5,
+    margin: float = MARGIN,
+    dead: int = 0,
+) -> np.ndarray:
+    """``d`` (reference view, px) where each pixel takes ``seed``'s value instead when that
+    value's window cost is lower by ``margin`` bits per window pixel (the rule and costs of
+    :func:`propagate`, with ``seed`` as the only candidate)."""
+    if seed.shape != d.shape:
+        raise ValueError(f"seed {seed.shape} and map {d.shape} differ")
+    c_ref, other_u16, d = _inputs(c_ref, c_other, d, window, dead)
+    handicap = np.uint16(round(margin * window * window))
+    return _choose(c_ref, other_u16, iter(((d, 0), (np.asarray(seed, np.float32), 0))), window, handicap)
+
+
+def _inputs(
+    c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int, dead: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked, contiguous inputs: reference signatures, the other view's signatures as two
+    uint16 channels (remap has no int32 type) with the ``dead`` columns marked -1, the map."""
+    if c_ref.shape != d.shape or c_other.shape != d.shape:
+        raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"window must be odd and >= 1, got {window}")
+    h, w = d.shape
+    other = np.array(c_other, dtype=np.int32)
+    other[:, : max(0, dead)] = -1  # reads as outside the view (see _choose)
+    return (
+        np.ascontiguousarray(c_ref, dtype=np.int32),
+        other.view(np.uint16).reshape(h, w, 2),
+        np.ascontiguousarray(d, dtype=np.float32),
+    )
+
+
+def _choose(c_ref: np.ndarray, other_u16: np.ndarray, cands, window: int, handicap: np.uint16) -> np.ndarray:
+    """Per pixel, the first of ``cands`` ((map, extra handicap) pairs, the pixel's own value
+    first) whose window cost is below the bar: the own value's cost less ``handicap``, then the
+    cost of the best other candidate so far (every other candidate carries the same handicap).
+    Ties keep the earlier candidate."""
+    h, w = c_ref.shape
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
+    mx = np.empty((h, w), np.float32)
+    best = bar = None
+    for cand, more in cands:
+        np.subtract(xs, cand, out=mx)
+        sig = cv2.remap(
+            other_u16,
+            mx,
+            ys,
+            cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(65535, 65535),
+        ).view(np.int32)[..., 0]
+        # A match outside the other view reads -1, never a signature (< 2^24); it costs
+        # OUTSIDE_BITS, what a random match costs: no evidence either way.
+        cost = np.bitwise_count(np.bitwise_xor(c_ref, sig).view(np.uint32))
+        np.copyto(cost, np.uint8(OUTSIDE_BITS), where=sig == -1)
+        box = cv2.boxFilter(
+            cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
+        )  # at most 32 * window^2: fits uint16
+        if bar is None:
+            best = np.array(cand, dtype=np.float32)
+            bar = np.maximum(box, handicap) - handicap
+            continue
+        if more:
+            box += np.uint16(more)  # at most 32 * window^2 + extra: still fits
+        take = box < bar
+        np.copyto(best, cand, where=take)
+        np.minimum(bar, box, out=bar)
+    assert best is not None
+    return best
 
 
 def _both(
@@ -158,20 +196,23 @@ def _both(
     g_r: np.ndarray,
     d_l: np.ndarray,
     d_r: np.ndarray,
-    window: int,
-    rounds: int,
-    steps: tuple[float, ...],
-    margins: tuple[int, int] = (0, 0),
+    fn: Callable[..., np.ndarray],
+    margins: tuple[int, int],
+    seeds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
+    """``fn(c_ref, c_other, d[, seed], dead=...)`` (:func:`propagate` or :func:`adopt`) on both
+    views: the right one as the mirrored problem."""
     # numpy runs one core per call; the two views are independent, so they run side by side
     # (numpy and OpenCV release the GIL).
     with ThreadPoolExecutor(2) as pool:
         c_l, c_r = pool.map(census, (g_l, g_r))
-        left = pool.submit(propagate, c_l, c_r, d_l, window, rounds, MARGIN, steps, dead=margins[1])
+        extra_l = (seeds[0],) if seeds is not None else ()
+        left = pool.submit(fn, c_l, c_r, d_l, *extra_l, dead=margins[1])
         # The mirrored problem with the signatures flipped: mirroring permutes the census bits of
         # both views alike, which leaves every Hamming distance unchanged.
-        flip = c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy()
-        right = pool.submit(propagate, *flip, window, rounds, MARGIN, steps, dead=margins[0])
+        extra_r = (seeds[1][:, ::-1].copy(),) if seeds is not None else ()
+        flip = c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy(), *extra_r
+        right = pool.submit(fn, *flip, dead=margins[0])
         return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
 
 
@@ -183,19 +224,27 @@ def propagate_views(
     half_rounds: int = 3,
     full_rounds: int = 2,
     margins: tuple[int, int] = (0, 0),
+    seeds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
     their sub-pixel detail), then ``full_rounds`` at full resolution (5x5 boxes too, ``STEPS_FULL``).
     ``left``/``right`` grey ``(H, W)`` views, ``d_left`` left-referenced, ``d_right``
     right-referenced, px. ``margins``: widths of the flat margins (:mod:`.borders`) at the right
-    side of the left view and the left side of the right view, where matches count as outside."""
+    side of the left view and the left side of the right view, where matches count as outside.
+    ``seeds``: another left- and right-referenced map (the semi-dense stage's own values, before
+    completion) that each pixel may take first, at full resolution, where it matches better
+    (:func:`adopt`): completion smooths away thin near structures that stage 1 still saw."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
             raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
     h, w = d_left.shape
     d_l = np.array(d_left, dtype=np.float32)  # copies: the inputs are never written
     d_r = np.array(d_right, dtype=np.float32)
+    if seeds is not None:
+        if any(x.shape != d_left.shape for x in seeds):
+            raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
+        d_l, d_r = _both(left, right, d_l, d_r, partial(adopt, window=5, margin=MARGIN), margins, seeds)
     if half_rounds and h >= 16 and w >= 16:
         size = (w // 2, h // 2)
 
@@ -208,16 +257,13 @@ def propagate_views(
             down(right, cv2.INTER_AREA),
             old_l,
             old_r,
-            window=5,
-            rounds=half_rounds,
-            steps=STEPS_HALF,
-            margins=(margins[0] // 2, margins[1] // 2),
+            partial(propagate, window=5, rounds=half_rounds, margin=MARGIN, steps=STEPS_HALF),
+            (margins[0] // 2, margins[1] // 2),
         )
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds:
-        d_l, d_r = _both(
-            left, right, d_l, d_r, window=5, rounds=full_rounds, steps=STEPS_FULL, margins=margins
-        )
+        full = partial(propagate, window=5, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
+        d_l, d_r = _both(left, right, d_l, d_r, full, margins)
     return d_l, d_r

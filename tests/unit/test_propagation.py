@@ -119,3 +119,17 @@ def test_a_match_outside_costs_the_bits_the_reference_has_not():
     )
     np.testing.assert_array_equal(out[:, :2], cand[:, :2])  # 0, 1 < 12: the live match wins
     np.testing.assert_array_equal(out[:, 2], d[:, 2])  # 24 > 12: outside stays the cheaper
+
+
+def test_seeds_bring_back_what_the_map_lost():
+    left, right, gt_l, gt_r = _scene(seed=4)
+    lost_l, lost_r = np.full_like(gt_l, 2.0), np.full_like(gt_r, 2.0)  # the square smoothed away
+    new_l, new_r = propagate_views(left, right, lost_l, lost_r, 0, 0, seeds=(gt_l, gt_r))
+    inner, inner_r = (slice(20, 44), slice(64, 96)), (slice(20, 44), slice(54, 86))
+    assert (new_l[inner] == 10.0).all() and (new_r[inner_r] == 10.0).all()
+    assert (new_l[:, :50] == 2.0).mean() > 0.99  # where the map was right it stays
+    wrong = (gt_l + 5.0, gt_r + 5.0)  # seeds that match nowhere are not taken
+    kept_l, _ = propagate_views(left, right, gt_l, gt_r, 0, 0, seeds=wrong)
+    assert (kept_l == gt_l).mean() > 0.99
+    with pytest.raises(ValueError, match="seeds"):
+        propagate_views(left, right, gt_l, gt_r, seeds=(gt_l[:-1], gt_r))
