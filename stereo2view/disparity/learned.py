@@ -397,7 +397,8 @@ class SgbmCompletedBackend(LearnedBackend):
 
     ``keep_checked`` (default): the pixels that passed sgbm's left-right check keep sgbm's
     full-resolution value, and the completed map only fills the others (occlusions, textureless
-    areas, mismatches); then propagation and the occlusion fill as in ``learned``. ``False``:
+    areas, mismatches); then propagation (sgbm's dense maps as the seeds) and the occlusion fill
+    as in ``learned``. ``False``:
     the completion may overrule them (the network only sees sgbm's map at 1/4 scale, so depth
     edges blur: dev bad-2 worse on 4 of 5 sets).
     """
@@ -447,4 +448,6 @@ class SgbmCompletedBackend(LearnedBackend):
             "r_right": torch.from_numpy(sg.confidence_right),
             "valid_left": torch.from_numpy(sg.valid),
             "valid_right": torch.from_numpy(sg.valid_right),
+            "seed_left": torch.from_numpy(sg.left),
+            "seed_right": torch.from_numpy(sg.right),
         }
