@@ -144,7 +144,8 @@ class LearnedBackend:
     (the paper lets it overrule them). ``refinement=False`` skips the local-cost refinement
     (evaluation). After the network, census hypothesis propagation (:mod:`.propagation`;
     ``propagation`` = rounds at half and at full resolution, ``(0, 0)`` = off) lets each pixel
-    take a neighbour's value where its match fits better (fattened edges), then
+    take stage 1's own value (thin near structures the completion smoothed away), then a
+    neighbour's value, where its match fits better (fattened edges), then
     ``occlusion_fill``: pixels where the maps of the two views disagree by more than ``lr_tol``
     px, and speckles (connected regions under ``speckle_window`` px whose values differ from
     their surroundings by more than ``speckle_range`` px: isolated wrong matches), take the
