@@ -160,8 +160,8 @@ def _choose(c_ref: np.ndarray, other_u16: np.ndarray, cands, window: int, handic
     xs = np.arange(w, dtype=np.float32)[None, :]
     ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
     mx = np.empty((h, w), np.float32)
-    best = bar = None
-    for cand, more in cands:
+
+    def box_cost(cand: np.ndarray) -> np.ndarray:
         np.subtract(xs, cand, out=mx)
         sig = cv2.remap(
             other_u16,
@@ -175,19 +175,21 @@ def _choose(c_ref: np.ndarray, other_u16: np.ndarray, cands, window: int, handic
         # OUTSIDE_BITS, what a random match costs: no evidence either way.
         cost = np.bitwise_count(np.bitwise_xor(c_ref, sig).view(np.uint32))
         np.copyto(cost, np.uint8(OUTSIDE_BITS), where=sig == -1)
-        box = cv2.boxFilter(
+        return cv2.boxFilter(
             cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
         )  # at most 32 * window^2: fits uint16
-        if bar is None:
-            best = np.array(cand, dtype=np.float32)
-            bar = np.maximum(box, handicap) - handicap
-            continue
+
+    cands = iter(cands)
+    own, _ = next(cands)
+    best = np.array(own, dtype=np.float32)
+    bar = np.maximum(box_cost(own), handicap) - handicap
+    for cand, more in cands:
+        box = box_cost(cand)
         if more:
             box += np.uint16(more)  # at most 32 * window^2 + extra: still fits
         take = box < bar
         np.copyto(best, cand, where=take)
         np.minimum(bar, box, out=bar)
-    assert best is not None
     return best
 
 
@@ -264,6 +266,6 @@ def propagate_views(
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds:
-        full = partial(propagate, window=5, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
-        d_l, d_r = _both(left, right, d_l, d_r, full, margins)
+        at_full = partial(propagate, window=5, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
+        d_l, d_r = _both(left, right, d_l, d_r, at_full, margins)
     return d_l, d_r
