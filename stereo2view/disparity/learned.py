@@ -23,7 +23,7 @@ from .base import register_backend
 from .borders import flat_margin
 from .model.completion import fill_background_torch
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
-from .postprocess import FILL_MEDIAN, fill_from_background
+from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .weights import load_weights
@@ -213,8 +213,7 @@ class LearnedBackend:
                 f"speckle_window must be >= 0 and speckle_range > 0, got {speckle_window}, {speckle_range}"
             )
         self.speckles = (int(speckle_window), float(speckle_range))
-        if final_median not in (0, 1, 3, 5):
-            raise ValueError(f"final_median must be 0, 1, 3 or 5, got {final_median}")
+        check_median_ksize(final_median, "final_median")
         self.final_median = final_median
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
 
@@ -354,8 +353,7 @@ def fill_inconsistent(
     over the replaced pixels (0 or 1: none), as sgbm's fill. ``margins``: flat-margin widths at
     the right side of the left view and the left side of the right view (:mod:`.borders`): a
     match there fails the check."""
-    if median_ksize not in (0, 1, 3, 5):
-        raise ValueError(f"median_ksize must be 0, 1, 3 or 5, got {median_ksize}")
+    check_median_ksize(median_ksize)
     spk = (speckle_window, speckle_range)
     ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~speckle_mask(d_left, *spk)
     ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~speckle_mask(d_right, *spk)

@@ -17,9 +17,34 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FILL_MEDIAN", "lr_error", "lr_check", "fill_from_background", "confidence_from_lr"]
+__all__ = [
+    "FILL_MEDIAN",
+    "bordering_valid",
+    "check_median_ksize",
+    "lr_error",
+    "lr_check",
+    "fill_from_background",
+    "confidence_from_lr",
+]
 
 FILL_MEDIAN = 5  # median size over the filled pixels: removes the row-to-row streaks of a row fill
+MEDIAN_SIZES = (0, 1, 3, 5)  # what cv2.medianBlur takes for float maps (0, 1: no median)
+
+
+def check_median_ksize(ksize: int, name: str = "median_ksize") -> None:
+    """Raise ``ValueError`` unless ``ksize`` is one of :data:`MEDIAN_SIZES`."""
+    if ksize not in MEDIAN_SIZES:
+        raise ValueError(f"{name} must be 0, 1, 3 or 5, got {ksize}")
+
+
+def bordering_valid(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For ``(..., W)`` bool masks, the column of the nearest valid pixel at or left of each pixel
+    (-1: none) and at or right of it (``W``: none), int64, along the last axis."""
+    w = valid.shape[-1]
+    cols = np.arange(w)
+    left = np.maximum.accumulate(np.where(valid, cols, -1), axis=-1)
+    right = np.minimum.accumulate(np.where(valid, cols, w)[..., ::-1], axis=-1)[..., ::-1]
+    return left, right
 
 
 def _check_pair(d_left: np.ndarray, d_right: np.ndarray) -> None:
@@ -116,10 +141,7 @@ def confidence_from_lr(
 def _fill_rows(d: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Row-wise background fill; rows without a valid pixel are left NaN. ``d`` float64 (H, W)."""
     h, w = d.shape
-    cols = np.arange(w)
-    # Index of the nearest valid pixel at or left of x (-1: none) and at or right of x (w: none).
-    left_idx = np.maximum.accumulate(np.where(valid, cols[None, :], -1), axis=1)
-    right_idx = np.minimum.accumulate(np.where(valid, cols[None, :], w)[:, ::-1], axis=1)[:, ::-1]
+    left_idx, right_idx = bordering_valid(valid)
     rows = np.arange(h)[:, None]
     left_val = np.where(left_idx >= 0, d[rows, np.clip(left_idx, 0, w - 1)], np.nan)
     right_val = np.where(right_idx < w, d[rows, np.clip(right_idx, 0, w - 1)], np.nan)
@@ -147,8 +169,7 @@ def fill_from_background(d: np.ndarray, valid: np.ndarray, median_ksize: int = F
         raise ValueError(f"disparity must be an (H, W) array, got shape {getattr(d, 'shape', None)}")
     if not isinstance(valid, np.ndarray) or valid.shape != d.shape or valid.dtype != np.bool_:
         raise ValueError(f"valid mask must be a bool array of shape {d.shape}")
-    if median_ksize not in (0, 1, 3, 5):
-        raise ValueError(f"median_ksize must be 0, 1, 3 or 5, got {median_ksize}")
+    check_median_ksize(median_ksize)
     src = d.astype(np.float64)
     valid = valid & np.isfinite(src)
     if valid.all():

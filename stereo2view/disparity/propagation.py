@@ -108,8 +108,9 @@ def propagate(
             for sign in (-1.0, 1.0):
                 yield d + np.float32(sign * step), extra
 
+    grid = _grid(h, w)
     for _ in range(rounds):
-        d = _choose(c_ref, other_u16, candidates(d), window, handicap)
+        d = _choose(c_ref, other_u16, grid, candidates(d), window, handicap)
     return d
 
 
@@ -129,7 +130,8 @@ def adopt(
         raise ValueError(f"seed {seed.shape} and map {d.shape} differ")
     c_ref, other_u16, d = _inputs(c_ref, c_other, d, window, dead)
     handicap = np.uint16(round(margin * window * window))
-    return _choose(c_ref, other_u16, iter(((d, 0), (np.asarray(seed, np.float32), 0))), window, handicap)
+    cands = iter(((d, 0), (np.asarray(seed, np.float32), 0)))
+    return _choose(c_ref, other_u16, _grid(*d.shape), cands, window, handicap)
 
 
 def _inputs(
@@ -151,15 +153,27 @@ def _inputs(
     )
 
 
-def _choose(c_ref: np.ndarray, other_u16: np.ndarray, cands, window: int, handicap: np.uint16) -> np.ndarray:
+def _grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Column numbers ``(1, W)`` and the full row map ``(H, W)`` (float32) that remap samples at."""
+    return np.arange(w, dtype=np.float32)[None, :], np.repeat(
+        np.arange(h, dtype=np.float32)[:, None], w, axis=1
+    )
+
+
+def _choose(
+    c_ref: np.ndarray,
+    other_u16: np.ndarray,
+    grid: tuple[np.ndarray, np.ndarray],
+    cands,
+    window: int,
+    handicap: np.uint16,
+) -> np.ndarray:
     """Per pixel, the first of ``cands`` ((map, extra handicap) pairs, the pixel's own value
     first) whose window cost is below the bar: the own value's cost less ``handicap``, then the
     cost of the best other candidate so far (every other candidate carries the same handicap).
-    Ties keep the earlier candidate."""
-    h, w = c_ref.shape
-    xs = np.arange(w, dtype=np.float32)[None, :]
-    ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
-    mx = np.empty((h, w), np.float32)
+    Ties keep the earlier candidate. ``grid``: :func:`_grid` of the map's shape."""
+    xs, ys = grid
+    mx = np.empty(c_ref.shape, np.float32)
 
     def box_cost(cand: np.ndarray) -> np.ndarray:
         np.subtract(xs, cand, out=mx)
@@ -193,9 +207,15 @@ def _choose(c_ref: np.ndarray, other_u16: np.ndarray, cands, window: int, handic
     return best
 
 
+def _signatures(g_l: np.ndarray, g_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`census` of both grey views, side by side."""
+    with ThreadPoolExecutor(2) as pool:
+        c_l, c_r = pool.map(census, (g_l, g_r))
+    return c_l, c_r
+
+
 def _both(
-    g_l: np.ndarray,
-    g_r: np.ndarray,
+    sigs: tuple[np.ndarray, np.ndarray],
     d_l: np.ndarray,
     d_r: np.ndarray,
     fn: Callable[..., np.ndarray],
@@ -203,11 +223,11 @@ def _both(
     seeds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``fn(c_ref, c_other, d[, seed], dead=...)`` (:func:`propagate` or :func:`adopt`) on both
-    views: the right one as the mirrored problem."""
+    views, ``sigs`` their :func:`_signatures`: the right one as the mirrored problem."""
+    c_l, c_r = sigs
     # numpy runs one core per call; the two views are independent, so they run side by side
     # (numpy and OpenCV release the GIL).
     with ThreadPoolExecutor(2) as pool:
-        c_l, c_r = pool.map(census, (g_l, g_r))
         extra_l = (seeds[0],) if seeds is not None else ()
         left = pool.submit(fn, c_l, c_r, d_l, *extra_l, dead=margins[1])
         # The mirrored problem with the signatures flipped: mirroring permutes the census bits of
@@ -243,10 +263,11 @@ def propagate_views(
     h, w = d_left.shape
     d_l = np.array(d_left, dtype=np.float32)  # copies: the inputs are never written
     d_r = np.array(d_right, dtype=np.float32)
-    if seeds is not None:
-        if any(x.shape != d_left.shape for x in seeds):
-            raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
-        d_l, d_r = _both(left, right, d_l, d_r, partial(adopt, window=5, margin=MARGIN), margins, seeds)
+    if seeds is not None and any(x.shape != d_left.shape for x in seeds):
+        raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
+    full_sigs = _signatures(left, right) if seeds is not None or full_rounds else None
+    if seeds is not None and full_sigs is not None:
+        d_l, d_r = _both(full_sigs, d_l, d_r, partial(adopt, window=5, margin=MARGIN), margins, seeds)
     if half_rounds and h >= 16 and w >= 16:
         size = (w // 2, h // 2)
 
@@ -255,8 +276,7 @@ def propagate_views(
 
         old_l, old_r = down(d_l, cv2.INTER_NEAREST) / 2, down(d_r, cv2.INTER_NEAREST) / 2
         new_l, new_r = _both(
-            down(left, cv2.INTER_AREA),
-            down(right, cv2.INTER_AREA),
+            _signatures(down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA)),
             old_l,
             old_r,
             partial(propagate, window=5, rounds=half_rounds, margin=MARGIN, steps=STEPS_HALF),
@@ -265,7 +285,7 @@ def propagate_views(
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
-    if full_rounds:
+    if full_rounds and full_sigs is not None:
         at_full = partial(propagate, window=5, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
-        d_l, d_r = _both(left, right, d_l, d_r, at_full, margins)
+        d_l, d_r = _both(full_sigs, d_l, d_r, at_full, margins)
     return d_l, d_r

@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..postprocess import bordering_valid
 from .features import ResBlock, conv_bn, fused_bf16_copy
 
 SCALE = 4  # input px per feature px (stage 1)
@@ -63,11 +64,8 @@ def _bordering_valid(valid: torch.Tensor, via_numpy: bool | None = None) -> tupl
     CPU): numpy's running max/min, several times faster than torch's ``cummax``, same result."""
     w = valid.shape[-1]
     if via_numpy if via_numpy is not None else valid.device.type == "cpu":
-        v = valid.numpy()
-        cols = np.arange(w, dtype=np.int32)
-        left = np.maximum.accumulate(np.where(v, cols, np.int32(-1)), axis=-1)
-        right = np.minimum.accumulate(np.where(v, cols, np.int32(w))[..., ::-1], axis=-1)[..., ::-1]
-        return torch.from_numpy(left.astype(np.int64)), torch.from_numpy(right.astype(np.int64))
+        left, right = bordering_valid(valid.numpy())  # int64; the right one a reversed view
+        return torch.from_numpy(left), torch.from_numpy(np.ascontiguousarray(right))
     cols_t = torch.arange(w, device=valid.device).expand(valid.shape)
     left_t = torch.where(valid, cols_t, -1).cummax(-1).values
     right_t = torch.where(valid, cols_t, w).flip(-1).cummin(-1).values.flip(-1)
