@@ -36,6 +36,7 @@ from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import propagate_views
+from stereo2view.heap import retain_freed_memory
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
 
@@ -65,7 +66,14 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--pipeline-frames", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--system-malloc",
+        action="store_true",
+        help="leave glibc's malloc as it is (the CLI keeps freed memory)",
+    )
     a = ap.parse_args()
+    if not a.system_malloc:
+        retain_freed_memory()  # as the CLI does (stereo2view.heap)
     if a.threads:
         torch.set_num_threads(a.threads)
     w, h = map(int, a.size.lower().split("x"))
@@ -125,6 +133,7 @@ def main() -> None:
         "size": [w, h],
         "range": [drange.dmin, drange.dmax],
         "threads": torch.get_num_threads(),
+        "system_malloc": a.system_malloc,
         "weights": be.version,
         "stages_s": {
             "features_both_views": round(t_feat, 3),
@@ -155,6 +164,7 @@ def main() -> None:
                     model,
                     "--range",
                     *map(str, a.range),
+                    *(["--system-malloc"] if a.system_malloc else []),
                 ],
                 capture_output=True,
                 text=True,

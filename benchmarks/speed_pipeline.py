@@ -47,7 +47,16 @@ def main() -> None:
     ap.add_argument("--preset", default="comfort")
     ap.add_argument("--range", type=float, nargs=2, default=(-100, 100))
     ap.add_argument("--work", type=Path, default=Path("/tmp/s2v_speed"))
+    ap.add_argument(
+        "--system-malloc",
+        action="store_true",
+        help="leave glibc's malloc as it is (the CLI keeps freed memory)",
+    )
     a = ap.parse_args()
+    if not a.system_malloc:
+        from stereo2view.heap import retain_freed_memory
+
+        retain_freed_memory()  # as the CLI does
 
     from stereo2view.config import build_config
     from stereo2view.io.video import VideoReader
@@ -71,6 +80,7 @@ def main() -> None:
                 "model": a.model,
                 "preset": a.preset,
                 "range": list(a.range),
+                "system_malloc": a.system_malloc,
                 "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
                 "seconds_per_frame": {k: round(v / n, 3) for k, v in res.seconds.items()},
                 "wall_per_frame_s": round(wall / n, 3),

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 from .. import __version__
 from ..errors import Cancelled, S2VError
+from ..heap import retain_freed_memory
 
 PROG = "stereo2view"
 
@@ -145,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    retain_freed_memory()  # this process is the CLI's: frames reuse freed memory (stereo2view.heap)
     try:
         return _dispatch(argv)
     except UsageError as e:

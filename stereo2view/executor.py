@@ -74,8 +74,10 @@ class _Worker:
     :meth:`segment_via_store` with ``--ray-transfer object-store``)."""
 
     def __init__(self, cfg: PipelineConfig, settled: Settled) -> None:
+        from .heap import retain_freed_memory
         from .pipeline import _backend
 
+        retain_freed_memory()  # the actor's process is ours, as the CLI's is
         self.cfg, self.settled = cfg, settled
         self.backend = _backend(cfg)
         if cfg.runtime.ray_transfer == "object-store":

@@ -16,6 +16,7 @@ import numpy as np
 FLAT_TOL = 2.0 / 255  # per channel, on the 0..1 scale: coded black bars and edge padding are exact
 ROW_SHARE = 0.9  # a margin must be flat in this share of the rows (a flat sky at the top is not)
 MIN_WIDTH = 2  # narrower runs are ordinary image content
+_FIRST_SPAN = 64  # px: the columns looked at first
 
 
 def flat_margin(image: np.ndarray, side: str, tol: float = FLAT_TOL, row_share: float = ROW_SHARE) -> int:
@@ -29,8 +30,15 @@ def flat_margin(image: np.ndarray, side: str, tol: float = FLAT_TOL, row_share: 
         raise ValueError(f"side must be 'left' or 'right', got {side!r}")
     h, w = image.shape[:2]
     img = image if side == "left" else image[:, ::-1]
-    differs = (np.abs(img - img[:, :1]) > tol).any(axis=2)  # (H, W)
-    # Run length per row: the first column that differs from the outermost one (W if none).
-    runs = np.where(differs.any(axis=1), differs.argmax(axis=1), w)
-    width = int(np.quantile(runs, 1.0 - row_share, method="lower"))
-    return width if width >= MIN_WIDTH else 0
+    # Look at the outer `span` columns only, doubling it while the margin fills it: the quantile
+    # of the runs cut at `span` is the uncut one cut at `span` (margins are narrow, frames wide).
+    span = min(w, _FIRST_SPAN)
+    while True:
+        part = img[:, :span]
+        differs = (np.abs(part - part[:, :1]) > tol).any(axis=2)  # (H, span)
+        # Run length per row: the first column that differs from the outermost one (span if none).
+        runs = np.where(differs.any(axis=1), differs.argmax(axis=1), span)
+        width = int(np.quantile(runs, 1.0 - row_share, method="lower"))
+        if width < span or span == w:
+            return width if width >= MIN_WIDTH else 0
+        span = min(w, 2 * span)

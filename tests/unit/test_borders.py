@@ -31,6 +31,15 @@ def test_a_flat_region_in_part_of_the_rows_is_no_margin():
     assert flat_margin(img, "left") == 50
 
 
+def test_wide_margins_and_flat_frames_are_measured_whole():
+    img = _textured(40, 500)
+    for width in (63, 64, 65, 130, 300):
+        barred = img.copy()
+        barred[:, -width:] = 0.0  # wider than the first columns looked at
+        assert flat_margin(barred, "right") == width
+    assert flat_margin(np.full((40, 500, 3), 0.25, np.float32), "left") == 500
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="side"):
         flat_margin(_textured(), "top")

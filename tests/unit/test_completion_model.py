@@ -64,6 +64,19 @@ def test_convex_upsampling_keeps_constants_and_shapes():
     assert torch.allclose(y, torch.full_like(y, 4.5), atol=1e-5)
 
 
+def test_convex_upsampling_inference_path_matches_the_autograd_one():
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(2, 1, 6, 9, generator=g) * 5
+    w = torch.randn(2, 36, 6, 9, generator=g) * 4
+    with torch.no_grad():
+        fast = convex_upsample2(x, w)
+    slow = convex_upsample2(x.requires_grad_(), w)  # the softmax + unfold path (training)
+    assert slow.requires_grad
+    assert torch.allclose(fast, slow.detach(), atol=1e-5)
+    # each child is a convex combination of its 3x3 parents: never outside their range
+    assert float(fast.min()) >= float(x.min()) - 1e-5 and float(fast.max()) <= float(x.max()) + 1e-5
+
+
 def _perturb(net: torch.nn.Module, batch_norm: bool = False) -> None:
     """Weights as after training (non-zero residual heads) and, with ``batch_norm``, non-trivial
     batch-norm statistics to fold; call under ``torch.no_grad()``."""

@@ -352,7 +352,20 @@ def convex_upsample2(x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     ``(B, 36, h, w)`` -> ``(B, 1, 2h, 2w)``. Zero weights give a 3x3 box-blurred nearest upsample;
     the network is initialised near nearest-neighbour (centre bias)."""
     b, _, h, w = x.shape
-    m = torch.softmax(weights.view(b, 9, 4, h, w), dim=1)  # (B, 9, 4, h, w)
-    patches = F.unfold(F.pad(x, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, 1, h, w)
-    out = (m * patches).sum(1)  # (B, 4, h, w): children (dy, dx) in row-major order
+    if torch.is_grad_enabled() and (x.requires_grad or weights.requires_grad):
+        m = torch.softmax(weights.view(b, 9, 4, h, w), dim=1)  # (B, 9, 4, h, w)
+        patches = F.unfold(F.pad(x, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, 1, h, w)
+        out = (m * patches).sum(1)  # (B, 4, h, w): children (dy, dx) in row-major order
+    else:  # inference: the same softmax accumulated in place, parent by parent (2x faster)
+        m = weights.view(b, 9, 4, h, w)
+        top = m.amax(1)
+        padded = F.pad(x, (1, 1, 1, 1), mode="replicate")
+        den = (m[:, 0] - top).exp_()
+        num = den * padded[:, :, :h, :w]
+        for k in range(1, 9):
+            dy, dx = divmod(k, 3)
+            e = (m[:, k] - top).exp_()
+            num.addcmul_(e, padded[:, :, dy : dy + h, dx : dx + w])
+            den.add_(e)
+        out = num.div_(den)
     return F.pixel_shuffle(out, 2)  # (B, 1, 2h, 2w)
