@@ -4,6 +4,12 @@
 reliability ``r`` -> left-right check and ``r > tau``. The dense maps returned in
 :class:`~stereo2view.types.Disparity` are the semi-dense values with the rest filled from the
 background side; ``valid`` is the semi-dense mask and ``confidence`` is ``r``.
+
+``learned`` (and ``sgbm-complete``): the same stage, then completion, refinement, propagation,
+occlusion fill and medians (:class:`LearnedBackend`); ``valid`` is the semi-dense mask and
+``confidence`` is ``r`` times the left-right agreement of the final maps
+(:func:`consistency_confidence`), so a filled or inconsistent pixel is not trusted (the temporal
+filter then leans on its history there, as with sgbm's confidence).
 """
 
 from __future__ import annotations
@@ -151,7 +157,8 @@ class LearnedBackend:
     their surroundings by more than ``speckle_range`` px: isolated wrong matches), take the
     background fill of the others, as sgbm's do (the same speckle defaults). Last, a
     ``final_median`` median over both whole maps (0 or 1: none): it removes the isolated
-    one-pixel choices of the propagation that flicker from frame to frame. Frames above
+    one-pixel choices of the propagation that flicker from frame to frame. The confidence is
+    :func:`consistency_confidence` of the final maps. Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
@@ -280,6 +287,10 @@ class LearnedBackend:
                 run["d_left"], run["d_right"] = (
                     median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
                 )
+            # The confidence describes the final maps: r times their left-right agreement.
+            run["r_left"], run["r_right"] = consistency_confidence(
+                run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
+            )
             res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_")}
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
             for k, v in res.items():
@@ -317,6 +328,23 @@ def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: 
     i0 = x0.long()
     v = torch.lerp(d_other.gather(-1, i0), d_other.gather(-1, (i0 + 1).clamp(max=w - 1)), pos - x0)
     return torch.where(inside, (d_ref - v).abs(), torch.full_like(d_ref, float("inf")))
+
+
+def consistency_confidence(
+    d_left: torch.Tensor,
+    d_right: torch.Tensor,
+    r_left: torch.Tensor,
+    r_right: torch.Tensor,
+    tol: float,
+    margins: tuple[int, int] = (0, 0),
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Confidence of the final ``(H, W)`` maps: stage 1's reliability ``r`` times the left-right
+    agreement of the final maps, ``exp(-0.5 (err / tol)^2)`` (as sgbm's), 0 where the match
+    leaves the other view or lands in its flat margin."""
+    err_l = lr_error_torch(d_left, d_right, -1, margins[1])
+    err_r = lr_error_torch(d_right, d_left, +1, margins[0])
+    c_l, c_r = (torch.exp(-0.5 * torch.square(e / tol)).nan_to_num(0.0) for e in (err_l, err_r))
+    return r_left * c_l, r_right * c_r
 
 
 def speckle_mask(d: torch.Tensor, window: int, max_diff: float) -> torch.Tensor:

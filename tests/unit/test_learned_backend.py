@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from stereo2view.disparity.base import create_backend, list_backends
-from stereo2view.disparity.learned import resolve_device
+from stereo2view.disparity.learned import consistency_confidence, resolve_device
 from stereo2view.errors import S2VError
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -32,6 +32,30 @@ def test_contract_shapes_range_and_masks(name, backend):
     assert d.left.min() >= -24 and d.left.max() <= 24
     assert d.valid.dtype == np.bool_ and 0 <= d.confidence.min() and d.confidence.max() <= 1
     assert d.backend == name and d.range == drange
+
+
+def test_confidence_is_reliability_times_the_final_maps_agreement():
+    import torch
+
+    d_l = torch.full((4, 40), 5.0)
+    d_r = d_l.clone()
+    d_r[:, 20:25] = 9.0  # the right view disagrees where left pixels 25..29 match (x - 5)
+    r = torch.full((4, 40), 0.8)
+    c_l, c_r = consistency_confidence(d_l, d_r, r, r, tol=1.0)
+    assert torch.allclose(c_l[:, 6:25], torch.tensor(0.8)) and torch.allclose(c_l[:, 30:], torch.tensor(0.8))
+    assert (c_l[:, 26:29] < 1e-3).all()  # 4 px apart: not trusted
+    assert (c_l[:, :5] == 0).all()  # the match leaves the right view
+    c_m, _ = consistency_confidence(d_l, d_l.clone(), r, r, tol=1.0, margins=(0, 12))
+    assert (c_m[:, :17] == 0).all() and torch.allclose(c_m[:, 17:], torch.tensor(0.8))  # flat margin
+
+
+def test_filled_pixels_are_not_trusted(backend):
+    drange = DisparityRange(8, 24)  # every left pixel x < 8 matches outside the right view
+    pair, gt = synthetic_pair(200, 96, drange, seed=1)
+    d = backend.estimate(pair, drange)
+    outside = d.left > np.arange(200)[None, :] + 0.5  # x - d < -0.5: the match leaves the right view
+    assert outside.any() and float(d.confidence[outside].max()) == 0.0
+    assert float(np.median(d.confidence)) > 0.3  # most of the frame is trusted
 
 
 def test_strips_bound_memory_and_agree(backend):
