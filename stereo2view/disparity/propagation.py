@@ -48,6 +48,13 @@ STEPS_HALF = (1.0, 2.0)
 STEPS_FULL = (1.0,)
 STEP_MARGIN = 1.0  # bits per window pixel a moved value must win by: more than a neighbour's, as a
 # value a little off always finds a slightly better match somewhere (flicker from frame to frame)
+# Box sizes the census costs are summed over: 5x5 at half resolution (reach, low texture) and for
+# the seeds; 3x3 at full resolution, where the last rounds place the edges (a 5x5 box fattens a
+# near object by up to 2 px into its background: dev bad-2 0.2-0.3 pp worse on Middlebury scenes,
+# KITTI's D1 0.1 pp better).
+HALF_WINDOW = 5
+SEED_WINDOW = 5
+FULL_WINDOW = 3
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -248,9 +255,9 @@ def propagate_views(
     margins: tuple[int, int] = (0, 0),
     seeds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Both maps after ``half_rounds`` rounds at half resolution (5x5 boxes, moves of
+    """Both maps after ``half_rounds`` rounds at half resolution (``HALF_WINDOW`` boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
-    their sub-pixel detail), then ``full_rounds`` at full resolution (5x5 boxes too, ``STEPS_FULL``).
+    their sub-pixel detail), then ``full_rounds`` at full resolution (``FULL_WINDOW`` boxes, ``STEPS_FULL``).
     ``left``/``right`` grey ``(H, W)`` views, ``d_left`` left-referenced, ``d_right``
     right-referenced, px. ``margins``: widths of the flat margins (:mod:`.borders`) at the right
     side of the left view and the left side of the right view, where matches count as outside.
@@ -267,7 +274,8 @@ def propagate_views(
         raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
     full_sigs = _signatures(left, right) if seeds is not None or full_rounds else None
     if seeds is not None and full_sigs is not None:
-        d_l, d_r = _both(full_sigs, d_l, d_r, partial(adopt, window=5, margin=MARGIN), margins, seeds)
+        take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN)
+        d_l, d_r = _both(full_sigs, d_l, d_r, take_seeds, margins, seeds)
     if half_rounds and h >= 16 and w >= 16:
         size = (w // 2, h // 2)
 
@@ -279,13 +287,13 @@ def propagate_views(
             _signatures(down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA)),
             old_l,
             old_r,
-            partial(propagate, window=5, rounds=half_rounds, margin=MARGIN, steps=STEPS_HALF),
+            partial(propagate, window=HALF_WINDOW, rounds=half_rounds, margin=MARGIN, steps=STEPS_HALF),
             (margins[0] // 2, margins[1] // 2),
         )
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds and full_sigs is not None:
-        at_full = partial(propagate, window=5, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
+        at_full = partial(propagate, window=FULL_WINDOW, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
         d_l, d_r = _both(full_sigs, d_l, d_r, at_full, margins)
     return d_l, d_r
