@@ -74,6 +74,17 @@ def register(subparsers) -> None:
     f.add_argument(
         "--ema", type=float, default=0.999, help="per-step decay of the exported weight average (0: none)"
     )
+    f.add_argument(
+        "--consistency",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="weight of the noise-consistency term: each scene twice under independent noise, "
+        "their maps pulled together (half as many scenes a step; 0: off)",
+    )
+    f.add_argument(
+        "--consistency-noise", type=float, default=0.01, metavar="STD", help="std of that noise, 0..1 scale"
+    )
     f.add_argument("--seed", type=int, default=1)
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--workers", type=int, default=1, help="data-generation processes")
@@ -130,6 +141,8 @@ def run_full(args) -> int:
         lr_half_every=args.lr_half_every,
         refine=args.refine,
         ema=args.ema,
+        consistency=args.consistency,
+        consistency_noise=args.consistency_noise,
         textures=args.textures,
         seed=args.seed,
         threads=args.threads,

@@ -71,6 +71,12 @@ class FullTrainConfig:
     lr_half_every: int = 0  # steps; 0 = constant learning rates
     refine: int = 0  # channels of the local-cost refinement; > 0 adds it to a net that lacks it
     ema: float = 0.999  # decay of the weight average (0: none)
+    # Noise consistency (0: off): each step trains on batch_size // 2 scenes, each twice with
+    # independent Gaussian noise of std ``consistency_noise`` added to both views, and adds
+    # ``consistency`` x the smooth-L1 (px) between the two copies' full-resolution maps (both views).
+    # Sensor grain then moves the maps less from frame to frame (flicker).
+    consistency: float = 0.0
+    consistency_noise: float = 0.01
 
 
 def texture_files(kind: str) -> list[Path] | None:
@@ -96,7 +102,38 @@ def completion_loss(outs: list[torch.Tensor], full: torch.Tensor, gt: torch.Tens
     return total
 
 
-def batch_losses(net: FullNet, batch: Batch) -> dict[str, torch.Tensor]:
+def noisy_copies(batch: Batch, std: float) -> Batch:
+    """``batch`` twice along the batch axis, each copy with its own Gaussian noise of ``std`` on
+    both views (clipped to [0, 1]; torch's global RNG: resumable); the ground truth repeated."""
+
+    def twice(x: torch.Tensor) -> torch.Tensor:
+        return torch.cat([x, x], 0)
+
+    def noisy(x: torch.Tensor) -> torch.Tensor:
+        x2 = twice(x)
+        return (x2 + std * torch.randn_like(x2)).clamp_(0.0, 1.0)
+
+    return Batch(
+        left=noisy(batch.left),
+        right=noisy(batch.right),
+        disp_left=twice(batch.disp_left),
+        disp_right=twice(batch.disp_right),
+        occ_left=twice(batch.occ_left),
+        occ_right=twice(batch.occ_right),
+        drange=batch.drange,
+    )
+
+
+def consistency_loss(full: torch.Tensor) -> torch.Tensor:
+    """Smooth-L1 (px) between the two halves of a ``(2B, H, W)`` batch of maps from
+    :func:`noisy_copies` (the same scenes under different noise); gradients reach both."""
+    a, b = full.float().chunk(2, 0)
+    return F.smooth_l1_loss(a, b)
+
+
+def batch_losses(net: FullNet, batch: Batch, consistency: float = 0.0) -> dict[str, torch.Tensor]:
+    """The training losses of ``batch``; ``consistency > 0``: ``batch`` comes from
+    :func:`noisy_copies` and the noise-consistency term is added with that weight."""
     kmin, kmax = candidate_range(*batch.drange)
     out = net(batch.left, batch.right, kmin, kmax)
     losses: dict[str, torch.Tensor] = {}
@@ -114,6 +151,11 @@ def batch_losses(net: FullNet, batch: Batch) -> dict[str, torch.Tensor]:
     losses["completion"] = 0.5 * (comp_l + comp_r)
     losses["density"] = out.mask_left.float().mean().detach()
     losses["total"] = losses["stage1"] + losses["completion"]
+    if consistency > 0:
+        losses["consistency"] = 0.5 * (
+            consistency_loss(out.left.full) + consistency_loss(out.right_mirrored.full)
+        )
+        losses["total"] = losses["total"] + consistency * losses["consistency"]
     return losses
 
 
@@ -230,7 +272,12 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         for i in range(max(1, cfg.val_scenes // 4))
     ]
     del val_pool
-    stream = SceneStream(cfg.seed, step, cfg.batch_size, scene_cfg, texture_files=files, ranges=cfg.ranges)
+    if cfg.consistency < 0 or cfg.consistency_noise < 0:
+        raise ValueError("consistency and consistency_noise must be >= 0")
+    if cfg.consistency and cfg.batch_size < 2:
+        raise ValueError("the noise consistency needs a batch of at least 2 (two copies of each scene)")
+    scenes_per_step = cfg.batch_size // 2 if cfg.consistency else cfg.batch_size
+    stream = SceneStream(cfg.seed, step, scenes_per_step, scene_cfg, texture_files=files, ranges=cfg.ranges)
     loader = scene_loader(stream, cfg.workers)
 
     def save() -> None:
@@ -267,11 +314,13 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
                 log.info("time budget reached at step %d", step)
                 break
             batch = _to(next(it), cfg.device)
+            if cfg.consistency:
+                batch = noisy_copies(batch, cfg.consistency_noise)
             scale = _lr_scale(step, cfg)
             for g in opt.param_groups:
                 g["lr"] = scale * (cfg.stage1_lr if g["name"] == "stage1" else cfg.completion_lr)
             with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
-                losses = batch_losses(net, batch)
+                losses = batch_losses(net, batch, cfg.consistency)
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
             # Clipped per stage: the completion's px-scale gradients must not shrink stage 1's.

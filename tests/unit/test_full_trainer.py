@@ -65,3 +65,35 @@ def test_weight_average_update():
     assert torch.allclose(avg.weight, torch.full((3,), 0.1)) and torch.equal(
         avg.running_mean, net.running_mean
     )
+
+
+def test_noisy_copies_and_their_consistency_term():
+    from stereo2view.training.data import Batch
+    from stereo2view.training.full_trainer import consistency_loss, noisy_copies
+
+    img = torch.full((2, 3, 8, 16), 0.5)
+    gt = torch.arange(2 * 8 * 16, dtype=torch.float32).view(2, 8, 16)
+    occ = torch.zeros(2, 8, 16, dtype=torch.bool)
+    b = noisy_copies(Batch(img, img.clone(), gt, gt, occ, occ, (-4, 4)), 0.05)
+    assert b.left.shape == (4, 3, 8, 16) and b.disp_left.shape == (4, 8, 16) and b.drange == (-4, 4)
+    assert torch.equal(b.disp_left[:2], b.disp_left[2:])  # the same scenes, the same ground truth
+    assert not torch.equal(b.left[:2], b.left[2:])  # under different noise
+    assert 0.03 < float((b.left - 0.5).std()) < 0.07 and b.left.min() >= 0 and b.left.max() <= 1
+    same = torch.ones(4, 8, 16)
+    assert float(consistency_loss(same)) == 0.0
+    apart = torch.cat([torch.zeros(2, 8, 16), torch.full((2, 8, 16), 3.0)])
+    assert abs(float(consistency_loss(apart)) - 2.5) < 1e-6  # smooth-L1 of 3 px
+
+
+def test_a_resumed_run_may_add_the_consistency_term(tmp_path):
+    import dataclasses
+
+    torch.manual_seed(0)
+    train_full(dataclasses.replace(_cfg(tmp_path, 1), batch_size=2))
+    ck = train_full(dataclasses.replace(_cfg(tmp_path, 2), batch_size=2, consistency=0.5))
+    assert torch.load(ck, weights_only=False)["step"] == 2
+    lines = (tmp_path / "log.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[-1] == "consistency" and len(lines) == 3  # the header grew once, rows kept
+    first, second = (dict(zip(header, line.split(","), strict=True)) for line in lines[1:])
+    assert first["consistency"] == "" and float(second["consistency"]) >= 0
