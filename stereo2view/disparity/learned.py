@@ -8,7 +8,7 @@ background side; ``valid`` is the semi-dense mask and ``confidence`` is ``r``.
 ``learned`` (and ``sgbm-complete``): the same stage, then completion, refinement, propagation,
 occlusion fill and medians (:class:`LearnedBackend`); ``valid`` is the semi-dense mask and
 ``confidence`` is ``r`` times the left-right agreement of the final maps
-(:func:`consistency_confidence`), so a filled or inconsistent pixel is not trusted (the temporal
+(:func:`confidence_from_lr_torch`), so a filled or inconsistent pixel is not trusted (the temporal
 filter then leans on its history there, as with sgbm's confidence).
 """
 
@@ -158,7 +158,7 @@ class LearnedBackend:
     background fill of the others, as sgbm's do (the same speckle defaults). Last, a
     ``final_median`` median over both whole maps (0 or 1: none): it removes the isolated
     one-pixel choices of the propagation that flicker from frame to frame. The confidence is
-    :func:`consistency_confidence` of the final maps. Frames above
+    :func:`confidence_from_lr_torch` of the final maps. Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
@@ -288,7 +288,7 @@ class LearnedBackend:
                     median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
                 )
             # The confidence describes the final maps: r times their left-right agreement.
-            run["r_left"], run["r_right"] = consistency_confidence(
+            run["r_left"], run["r_right"] = confidence_from_lr_torch(
                 run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
             )
             res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_")}
@@ -330,7 +330,7 @@ def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: 
     return torch.where(inside, (d_ref - v).abs(), torch.full_like(d_ref, float("inf")))
 
 
-def consistency_confidence(
+def confidence_from_lr_torch(
     d_left: torch.Tensor,
     d_right: torch.Tensor,
     r_left: torch.Tensor,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from stereo2view.disparity.base import create_backend, list_backends
-from stereo2view.disparity.learned import consistency_confidence, resolve_device
+from stereo2view.disparity.learned import confidence_from_lr_torch, resolve_device
 from stereo2view.errors import S2VError
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -41,11 +41,11 @@ def test_confidence_is_reliability_times_the_final_maps_agreement():
     d_r = d_l.clone()
     d_r[:, 20:25] = 9.0  # the right view disagrees where left pixels 25..29 match (x - 5)
     r = torch.full((4, 40), 0.8)
-    c_l, c_r = consistency_confidence(d_l, d_r, r, r, tol=1.0)
+    c_l, c_r = confidence_from_lr_torch(d_l, d_r, r, r, tol=1.0)
     assert torch.allclose(c_l[:, 6:25], torch.tensor(0.8)) and torch.allclose(c_l[:, 30:], torch.tensor(0.8))
     assert (c_l[:, 26:29] < 1e-3).all()  # 4 px apart: not trusted
     assert (c_l[:, :5] == 0).all()  # the match leaves the right view
-    c_m, _ = consistency_confidence(d_l, d_l.clone(), r, r, tol=1.0, margins=(0, 12))
+    c_m, _ = confidence_from_lr_torch(d_l, d_l.clone(), r, r, tol=1.0, margins=(0, 12))
     assert (c_m[:, :17] == 0).all() and torch.allclose(c_m[:, 17:], torch.tensor(0.8))  # flat margin
 
 
