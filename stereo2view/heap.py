@@ -7,7 +7,8 @@ glibc's ``malloc`` serves a block above its mmap threshold (32 MiB at most) with
 costs a fault. :func:`retain_freed_memory` turns both off for the whole process
 (``M_MMAP_MAX = 0``, ``M_TRIM_THRESHOLD`` large): freed blocks stay in the heap and the next
 frame reuses them. Measured with ``benchmarks/speed_learned.py`` (``--system-malloc`` for the
-baseline). The peak resident memory grows a little (freed blocks are kept, not returned).
+baseline: learned 2.07 against 3.08 s a 1080p pair back to back, sgbm 1.93 against 2.31). The
+peak resident memory grows (freed blocks are kept): the 1080p pipeline's from 3.27 to 3.63 GB.
 
 It changes the process, so the CLI calls it (its process is its own); a library user may.
 """
