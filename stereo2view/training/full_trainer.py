@@ -205,6 +205,10 @@ def _lr_scale(step: int, cfg: FullTrainConfig) -> float:
 
 def train_full(cfg: FullTrainConfig, progress=None) -> Path:
     """Train (or resume from ``<out>/last.pt``) and return the checkpoint path."""
+    if cfg.consistency < 0 or cfg.consistency_noise < 0:
+        raise ValueError("consistency and consistency_noise must be >= 0")
+    if cfg.consistency and cfg.batch_size < 2:
+        raise ValueError("the noise consistency needs a batch of at least 2 (two copies of each scene)")
     torch.set_num_threads(cfg.threads)
     cfg.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
@@ -272,10 +276,6 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
         for i in range(max(1, cfg.val_scenes // 4))
     ]
     del val_pool
-    if cfg.consistency < 0 or cfg.consistency_noise < 0:
-        raise ValueError("consistency and consistency_noise must be >= 0")
-    if cfg.consistency and cfg.batch_size < 2:
-        raise ValueError("the noise consistency needs a batch of at least 2 (two copies of each scene)")
     scenes_per_step = cfg.batch_size // 2 if cfg.consistency else cfg.batch_size
     stream = SceneStream(cfg.seed, step, scenes_per_step, scene_cfg, texture_files=files, ranges=cfg.ranges)
     loader = scene_loader(stream, cfg.workers)

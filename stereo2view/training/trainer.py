@@ -111,28 +111,33 @@ def validate(net: SemiDenseNet, batches: list[Batch], tau: float = 0.3, lr_tol: 
     }
 
 
+_HEADERS: dict[Path, list[str]] = {}  # CSV log -> its header, read once per process
+
+
 def _write_row(path: Path, row: dict) -> None:
     """Append ``row`` to the CSV log ``path``. A key the header lacks (a loss term a resumed run
     adds) extends the header once, earlier rows leaving that column empty; a key the row lacks
     is left empty."""
-    fields = list(row)
-    if path.exists():
-        with path.open(newline="") as fh:
-            header = next(csv.reader(fh), [])
-        extra = [k for k in fields if k not in header]
-        if extra:
-            with path.open(newline="") as fh:
-                rows = list(csv.DictReader(fh))
-            tmp = path.with_suffix(".tmp")
-            with tmp.open("w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=header + extra)
-                w.writeheader()
-                w.writerows(rows)
-            tmp.replace(path)
-        fields = header + extra
     new = not path.exists()
+    if new:
+        _HEADERS[path] = list(row)
+    elif path not in _HEADERS:
+        with path.open(newline="") as fh:
+            _HEADERS[path] = next(csv.reader(fh), [])
+    header = _HEADERS[path]
+    extra = [k for k in row if k not in header]
+    if extra:  # rewrite the log once with the longer header
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        header = _HEADERS[path] = header + extra
+        tmp = path.with_suffix(".tmp")
+        with tmp.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=header, restval="")
+            w.writeheader()
+            w.writerows(rows)
+        tmp.replace(path)
     with path.open("a", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, restval="")
+        w = csv.DictWriter(fh, fieldnames=header, restval="")
         if new:
             w.writeheader()
         w.writerow(row)
