@@ -6,7 +6,8 @@
 Prints JSON:
 * ``stages_s``: features (both views), correlation + regression (both reference views), completion
   with its convex upsampling (both views, one batch), the local-cost refinement (the difference
-  with it switched off), the census propagation (with the stage-1 seeds), the occlusion fill
+  with it switched off), the census propagation (with the stage-1 seeds; also with its numpy
+  reference choice step, same output, as the baseline of the compiled one), the occlusion fill
   with the final median, and the whole ``LearnedBackend.estimate`` (strips, clamps, masks), best
   of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
@@ -110,7 +111,12 @@ def main() -> None:
         g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
         n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
         seeds = tuple(upsample_to_input(r, h, w)[0][0].float().numpy() for r in (reg_l, reg_r))
+        propagate_views(g_l, g_r, n_l, n_r, *be.propagation, seeds=seeds)  # compiles (cached after)
         t_prop = _best(lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation, seeds=seeds), a.repeat)
+        t_prop_np = _best(
+            lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation, seeds=seeds, engine="numpy"),
+            a.repeat,
+        )
         with FlopCounterMode(display=False) as fc_feat:
             s1.extract(lt)
         with FlopCounterMode(display=False) as fc_comp:
@@ -141,6 +147,7 @@ def main() -> None:
             "completion_both": round(t_comp_only, 3),
             "refinement_both": round(t_comp - t_comp_only, 3) if net.completion.refine else 0.0,
             "propagation_both": round(t_prop, 3),
+            "propagation_both_numpy_reference": round(t_prop_np, 3),
             "occlusion_fill_and_median_both": round(t_fill, 3),
             "backend_estimate": round(t_all, 3),
         },

@@ -11,7 +11,9 @@ cheapest candidate per pixel. Each round also proposes the pixel's own value mov
 (PatchMatch's refinement step, without randomness so that a frame always gives the same map):
 a 1/4-scale network is often off by 2-4 px on slanted and thin surfaces, where no neighbour holds
 the right value. Rounds at half resolution reach twice as far; the full-resolution rounds then
-settle the edges. No search range is involved (the caller clips the result to its own).
+settle the edges. No search range is involved (the caller clips the result to its own). The
+choice step runs compiled (:mod:`.propagation_kernel`, one pass per row for all candidates); the
+numpy version, one whole candidate map at a time, is kept as its reference (``engine="numpy"``).
 
 Convention: ``d = x_ref - x_other`` in px; the reference pixel ``x`` matches the other view at
 ``x - d``. A right-referenced map is handled as the mirrored problem (``flip(right)`` as the
@@ -28,6 +30,8 @@ from functools import partial
 import cv2
 import numpy as np
 
+from .propagation_kernel import choose_kernel
+
 CENSUS_RADIUS = 2  # 5x5 signatures: 24 bits
 N_BITS = 4 * CENSUS_RADIUS * (CENSUS_RADIUS + 1)  # 24 bits a signature
 OUTSIDE_BITS = N_BITS // 2  # cost of a match outside the other view (or in its flat margin)
@@ -39,7 +43,6 @@ OFFSETS: tuple[tuple[int, int], ...] = (
     (0, -4),
     (0, 4),
 )
-_PAD = 16  # >= the largest offset
 MARGIN = 0.5  # census bits per window pixel a neighbour's value must win by (hysteresis: near-ties
 # keep the pixel's own value, so noise does not flip choices from frame to frame)
 # Moves of the pixel's own value (px at the round's resolution, both signs) proposed each round:
@@ -91,6 +94,7 @@ def propagate(
     steps: tuple[float, ...] = (),
     step_margin: float = STEP_MARGIN,
     dead: int = 0,
+    engine: str = "numba",
 ) -> np.ndarray:
     """The map ``d`` (reference view, px) after ``rounds`` rounds of hypothesis propagation;
     ``c_ref``/``c_other`` the :func:`census` signatures of the reference and the other view.
@@ -100,24 +104,15 @@ def propagate(
     other view, or in its first ``dead`` columns (a flat margin, :mod:`.borders`), costs
     ``OUTSIDE_BITS`` a pixel, as much as a random match: a value there neither wins nor loses
     against one that matches by chance."""
-    c_ref, other_u16, d = _inputs(c_ref, c_other, d, window, dead)
-    h, w = d.shape
-    handicap = np.uint16(round(margin * window * window))
-    extra = max(0, round(step_margin * window * window) - int(handicap))  # on top of the handicap
-
-    def candidates(d: np.ndarray):
-        """(candidate map, extra handicap) pairs: the pixel's own value first, the neighbours'
-        (views into the padded map, not copies), then the moved values."""
-        padded = np.pad(d, _PAD, mode="edge")
-        for dx, dy in OFFSETS:
-            yield padded[_PAD + dy : _PAD + dy + h, _PAD + dx : _PAD + dx + w], 0
-        for step in steps:
-            for sign in (-1.0, 1.0):
-                yield d + np.float32(sign * step), extra
-
-    grid = _grid(h, w)
+    c_ref, other, d = _inputs(c_ref, c_other, d, window, dead)
+    handicap = round(margin * window * window)
+    extra = max(0, round(step_margin * window * window) - handicap)  # on top of the handicap
+    # The pixel's own value first, the neighbours' values (edge-replicated shifts of the map), then
+    # the moved values.
+    cands = [(0, dx, dy, 0.0, 0) for dx, dy in OFFSETS]
+    cands += [(0, 0, 0, sign * step, extra) for step in steps for sign in (-1.0, 1.0)]
     for _ in range(rounds):
-        d = _choose(c_ref, other_u16, grid, candidates(d), window, handicap)
+        d = _choose(c_ref, other, d[None], cands, window, handicap, engine)
     return d
 
 
@@ -129,58 +124,93 @@ def adopt(
     window: int = 5,
     margin: float = MARGIN,
     dead: int = 0,
+    engine: str = "numba",
 ) -> np.ndarray:
     """``d`` (reference view, px) where each pixel takes ``seed``'s value instead when that
     value's window cost is lower by ``margin`` bits per window pixel (the rule and costs of
     :func:`propagate`, with ``seed`` as the only candidate)."""
     if seed.shape != d.shape:
         raise ValueError(f"seed {seed.shape} and map {d.shape} differ")
-    c_ref, other_u16, d = _inputs(c_ref, c_other, d, window, dead)
-    handicap = np.uint16(round(margin * window * window))
-    cands = iter(((d, 0), (np.asarray(seed, np.float32), 0)))
-    return _choose(c_ref, other_u16, _grid(*d.shape), cands, window, handicap)
+    c_ref, other, d = _inputs(c_ref, c_other, d, window, dead)
+    maps = np.stack([d, np.asarray(seed, np.float32)])
+    cands: list[Candidate] = [(0, 0, 0, 0.0, 0), (1, 0, 0, 0.0, 0)]
+    return _choose(c_ref, other, maps, cands, window, round(margin * window * window), engine)
 
 
 def _inputs(
     c_ref: np.ndarray, c_other: np.ndarray, d: np.ndarray, window: int, dead: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Checked, contiguous inputs: reference signatures, the other view's signatures as two
-    uint16 channels (remap has no int32 type) with the ``dead`` columns marked -1, the map."""
+    """Checked, contiguous inputs: reference signatures, the other view's signatures (int32) with
+    the ``dead`` columns marked -1, the map."""
     if c_ref.shape != d.shape or c_other.shape != d.shape:
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
         raise ValueError(f"window must be odd and >= 1, got {window}")
-    h, w = d.shape
     other = np.array(c_other, dtype=np.int32)
     other[:, : max(0, dead)] = -1  # reads as outside the view (see _choose)
-    return (
-        np.ascontiguousarray(c_ref, dtype=np.int32),
-        other.view(np.uint16).reshape(h, w, 2),
-        np.ascontiguousarray(d, dtype=np.float32),
-    )
+    return np.ascontiguousarray(c_ref, dtype=np.int32), other, np.ascontiguousarray(d, dtype=np.float32)
 
 
-def _grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
-    """Column numbers ``(1, W)`` and the full row map ``(H, W)`` (float32) that remap samples at."""
-    return np.arange(w, dtype=np.float32)[None, :], np.repeat(
-        np.arange(h, dtype=np.float32)[:, None], w, axis=1
-    )
+Candidate = tuple[int, int, int, float, int]
+"""``(map index, dx, dy, delta px, extra handicap)``: the value ``maps[m][clamp(y + dy),
+clamp(x + dx)] + delta`` at pixel ``(y, x)``, its box cost raised by ``extra`` bits."""
 
 
 def _choose(
     c_ref: np.ndarray,
-    other_u16: np.ndarray,
-    grid: tuple[np.ndarray, np.ndarray],
-    cands,
+    other: np.ndarray,
+    maps: np.ndarray,
+    cands: list[Candidate],
     window: int,
-    handicap: np.uint16,
+    handicap: int,
+    engine: str = "numba",
 ) -> np.ndarray:
-    """Per pixel, the first of ``cands`` ((map, extra handicap) pairs, the pixel's own value
-    first) whose window cost is below the bar: the own value's cost less ``handicap``, then the
-    cost of the best other candidate so far (every other candidate carries the same handicap).
-    Ties keep the earlier candidate. ``grid``: :func:`_grid` of the map's shape."""
-    xs, ys = grid
+    """Per pixel, the first of ``cands`` (the pixel's own value first, ``(0, 0, 0, 0.0, 0)``)
+    whose window cost is below the bar: the own value's cost less ``handicap``, then the cost of
+    the best other candidate so far (every other candidate carries the same handicap). Ties keep
+    the earlier candidate. ``maps`` float32 ``(M, H, W)``; ``other`` the other view's signatures
+    with -1 where a match counts as outside. ``engine``: ``"numba"``
+    (:mod:`.propagation_kernel`, one pass per row) or ``"numpy"`` (the reference, one candidate
+    map at a time); the results are identical."""
+    if cands[0] != (0, 0, 0, 0.0, 0):
+        raise ValueError(f"the first candidate must be the own value, got {cands[0]}")
+    maps = np.ascontiguousarray(maps, dtype=np.float32)
+    if engine == "numpy":
+        return _choose_numpy(c_ref, other, maps, cands, window, handicap)
+    if engine != "numba":
+        raise ValueError(f"engine must be 'numba' or 'numpy', got {engine!r}")
+    m, dx, dy, delta, extra = (np.array(col) for col in zip(*cands, strict=True))
+    return choose_kernel(
+        c_ref,
+        other,
+        maps,
+        m.astype(np.int64),
+        dx.astype(np.int64),
+        dy.astype(np.int64),
+        delta.astype(np.float32),
+        extra.astype(np.int64),
+        window,
+        handicap,
+        OUTSIDE_BITS,
+    )
+
+
+def _choose_numpy(
+    c_ref: np.ndarray, other: np.ndarray, maps: np.ndarray, cands: list[Candidate], window: int, handicap: int
+) -> np.ndarray:
+    """:func:`_choose`, one whole candidate map at a time (remap, XOR, bit count, box filter)."""
+    h, w = c_ref.shape
+    other_u16 = other.view(np.uint16).reshape(h, w, 2)  # remap has no int32 type
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    ys = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
     mx = np.empty(c_ref.shape, np.float32)
+    pad = max(max(abs(c[1]), abs(c[2])) for c in cands)
+    padded = [np.pad(a, pad, mode="edge") for a in maps]
+
+    def value(c: Candidate) -> np.ndarray:
+        m, dx, dy, delta, _ = c
+        v = padded[m][pad + dy : pad + dy + h, pad + dx : pad + dx + w]
+        return v + np.float32(delta) if delta else v
 
     def box_cost(cand: np.ndarray) -> np.ndarray:
         np.subtract(xs, cand, out=mx)
@@ -198,16 +228,13 @@ def _choose(
         np.copyto(cost, np.uint8(OUTSIDE_BITS), where=sig == -1)
         return cv2.boxFilter(
             cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
-        )  # at most 32 * window^2: fits uint16
+        ).astype(np.int32)
 
-    cands = iter(cands)
-    own, _ = next(cands)
-    best = np.array(own, dtype=np.float32)
-    bar = np.maximum(box_cost(own), handicap) - handicap
-    for cand, more in cands:
-        box = box_cost(cand)
-        if more:
-            box += np.uint16(more)  # at most 32 * window^2 + extra: still fits
+    best = np.array(maps[0], dtype=np.float32)
+    bar = np.maximum(box_cost(best), handicap) - handicap
+    for c in cands[1:]:
+        cand = value(c)
+        box = box_cost(cand) + c[4]
         take = box < bar
         np.copyto(best, cand, where=take)
         np.minimum(bar, box, out=bar)
@@ -254,6 +281,7 @@ def propagate_views(
     full_rounds: int = 2,
     margins: tuple[int, int] = (0, 0),
     seeds: tuple[np.ndarray, np.ndarray] | None = None,
+    engine: str = "numba",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (``HALF_WINDOW`` boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
@@ -263,7 +291,8 @@ def propagate_views(
     side of the left view and the left side of the right view, where matches count as outside.
     ``seeds``: another left- and right-referenced map (the semi-dense stage's own values, before
     completion) that each pixel may take first, at full resolution, where it matches better
-    (:func:`adopt`): completion smooths away thin near structures that stage 1 still saw."""
+    (:func:`adopt`): completion smooths away thin near structures that stage 1 still saw.
+    ``engine``: the choice step's implementation (:func:`_choose`; same result)."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
             raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
@@ -274,7 +303,7 @@ def propagate_views(
         raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
     full_sigs = _signatures(left, right) if seeds is not None or full_rounds else None
     if seeds is not None and full_sigs is not None:
-        take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN)
+        take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN, engine=engine)
         d_l, d_r = _both(full_sigs, d_l, d_r, take_seeds, margins, seeds)
     if half_rounds and h >= 16 and w >= 16:
         size = (w // 2, h // 2)
@@ -287,13 +316,22 @@ def propagate_views(
             _signatures(down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA)),
             old_l,
             old_r,
-            partial(propagate, window=HALF_WINDOW, rounds=half_rounds, margin=MARGIN, steps=STEPS_HALF),
+            partial(
+                propagate,
+                window=HALF_WINDOW,
+                rounds=half_rounds,
+                margin=MARGIN,
+                steps=STEPS_HALF,
+                engine=engine,
+            ),
             (margins[0] // 2, margins[1] // 2),
         )
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
             changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
     if full_rounds and full_sigs is not None:
-        at_full = partial(propagate, window=FULL_WINDOW, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL)
+        at_full = partial(
+            propagate, window=FULL_WINDOW, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL, engine=engine
+        )
         d_l, d_r = _both(full_sigs, d_l, d_r, at_full, margins)
     return d_l, d_r

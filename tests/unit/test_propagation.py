@@ -133,3 +133,30 @@ def test_seeds_bring_back_what_the_map_lost():
     assert (kept_l == gt_l).mean() > 0.99
     with pytest.raises(ValueError, match="seeds"):
         propagate_views(left, right, gt_l, gt_r, seeds=(gt_l[:-1], gt_r))
+
+
+@pytest.mark.parametrize("window", [1, 3, 5])
+def test_compiled_choice_equals_the_numpy_reference(window):
+    """The numba kernel and the whole-map numpy reference choose the same values, bit for bit:
+    rounding ties (half-integer matches), dead columns, matches outside the view, shifted
+    neighbours at the borders, a second map (the seeds), handicaps."""
+    from stereo2view.disparity.propagation import OFFSETS, _choose, _inputs
+
+    rng = np.random.default_rng(window)
+    h, w = 41, 67
+    c_l = census(rng.random((h, w), dtype=np.float32))
+    c_r = census(rng.random((h, w), dtype=np.float32))
+    d = (rng.random((h, w)) * 30 - 8).astype(np.float32)
+    d[::3] = np.round(d[::3] * 2) / 2  # x - d lands on .5: OpenCV rounds half to even
+    seed = d + rng.normal(0, 2, d.shape).astype(np.float32)
+    c_ref, other, d = _inputs(c_l, c_r, d, window, dead=5)
+    cands = [(0, dx, dy, 0.0, 0) for dx, dy in OFFSETS] + [(1, 0, 0, 0.0, 0)]
+    cands += [(0, 0, 0, s * step, 3) for step in (1.0, 2.5) for s in (-1.0, 1.0)]
+    maps = np.stack([d, seed])
+    for handicap in (0, window * window // 2):
+        ref = _choose(c_ref, other, maps, cands, window, handicap, engine="numpy")
+        got = _choose(c_ref, other, maps, cands, window, handicap, engine="numba")
+        np.testing.assert_array_equal(got, ref)
+        assert (ref != d).mean() > 0.2  # the candidates do change the map
+    with pytest.raises(ValueError, match="own value"):
+        _choose(c_ref, other, maps, cands[1:], window, 0)
