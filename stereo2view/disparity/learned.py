@@ -28,6 +28,7 @@ from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .borders import flat_margin
 from .model.completion import fill_background_torch
+from .model.full import semi_dense_masks
 from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
 from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import propagate_views
@@ -124,6 +125,35 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
+# Range narrowing (LearnedBackend ``narrow_range``): the candidates a second correlation pass keeps.
+SUPPORT_MIN_COUNT = 4  # semi-dense values a candidate needs to count as part of the scene ...
+SUPPORT_MIN_SHARE = 5e-4  # ... or this share of them, whichever is larger
+SUPPORT_MARGIN = 3  # candidates kept beyond the supported ones (feature px: 12 input px)
+SUPPORT_QUANTUM = 4  # the narrowed ends are multiples of this (the same ends for nearby supports)
+SUPPORT_MIN_VALUES = 64  # fewer semi-dense values than this: no evidence, the range stays
+
+
+def support_range(values: torch.Tensor, kmin: int, kmax: int) -> tuple[int, int]:
+    """Feature-scale candidates ``[lo, hi]`` within ``[kmin, kmax]`` that the scene uses: from the
+    lowest to the highest candidate holding at least ``max(SUPPORT_MIN_COUNT, SUPPORT_MIN_SHARE *
+    n)`` of the ``n`` semi-dense ``values`` (feature px, left-right checked), widened by
+    ``SUPPORT_MARGIN`` and rounded outwards to multiples of ``SUPPORT_QUANTUM``. Scattered wrong
+    matches of a wide search range (a few at each far candidate) do not count; a small near object
+    (tens of values at one depth) does. Too few values: ``(kmin, kmax)``."""
+    v = values.flatten()
+    v = v[torch.isfinite(v)]
+    if v.numel() < SUPPORT_MIN_VALUES:
+        return kmin, kmax
+    counts = torch.bincount((v.round().clamp(kmin, kmax) - kmin).long(), minlength=kmax - kmin + 1)
+    held = torch.nonzero(counts >= max(SUPPORT_MIN_COUNT, SUPPORT_MIN_SHARE * v.numel()))
+    if held.numel() == 0:
+        return kmin, kmax
+    lo = int(held.min()) + kmin - SUPPORT_MARGIN
+    hi = int(held.max()) + kmin + SUPPORT_MARGIN
+    q = SUPPORT_QUANTUM
+    return max(kmin, math.floor(lo / q) * q), min(kmax, math.ceil(hi / q) * q)
+
+
 def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]]:
     """Row ranges ``[y0, y1)`` of at most ``max_rows`` covering ``height`` with ``overlap`` rows
     shared by neighbours (full-width strips: a horizontal search never crosses a strip)."""
@@ -158,7 +188,11 @@ class LearnedBackend:
     background fill of the others, as sgbm's do (the same speckle defaults). Last, a
     ``final_median`` median over both whole maps (0 or 1: none): it removes the isolated
     one-pixel choices of the propagation that flicker from frame to frame. The confidence is
-    :func:`confidence_from_lr_torch` of the final maps. Frames above
+    :func:`confidence_from_lr_torch` of the final maps. ``narrow_range``: after the
+    correlation over the asked range, a second pass over the candidates the scene uses
+    (:func:`support_range` of the left-right checked values), so that a search range far wider
+    than the scene gives the maps of a tight one (dev, -192..192 against the datasets' ranges:
+    Cones bad-2 +0.66 -> +0.35 pp, KITTI +0.43 -> +0.24; Middlebury 2006 -0.05 -> +0.17). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
@@ -181,7 +215,9 @@ class LearnedBackend:
         speckle_window: int = SPECKLE_WINDOW,
         speckle_range: float = SPECKLE_RANGE,
         final_median: int = FINAL_MEDIAN,
+        narrow_range: bool = True,
     ) -> None:
+        self.narrow_range = narrow_range
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = (
@@ -244,6 +280,12 @@ class LearnedBackend:
         fused = self.bf16 and self.device.type == "cpu"
         fl, fr = self._features(lt, rt, fused)
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
+        if self.narrow_range:  # a second pass over the candidates the scene uses
+            ml, mr = semi_dense_masks(reg_l, reg_r, self.net.tau)
+            lo, hi = support_range(torch.cat([reg_l.disp[ml], reg_r.disp[mr]]), kmin, kmax)
+            if (lo, hi) != (kmin, kmax):
+                log.debug("candidates %d..%d narrowed to %d..%d (feature px)", kmin, kmax, lo, hi)
+                reg_l, reg_r = s1.regress_features(fl, fr, lo, hi, valid_width=math.ceil(w / 4))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
             out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused)
         d_l = out.left.full.float()[0, :h, :w]

@@ -215,3 +215,33 @@ def test_final_median_removes_isolated_values_and_keeps_objects(backend, monkeyp
     assert backend.estimate(pair, DisparityRange(-16, 16)).left[25, 10] == 9.0
     with pytest.raises(ValueError, match="final_median"):
         create_backend("learned", device="cpu", final_median=7)
+
+
+def test_support_range_ignores_scattered_matches_and_keeps_small_objects():
+    import torch
+
+    from stereo2view.disparity.learned import SUPPORT_MARGIN, support_range
+
+    rng = np.random.default_rng(0)
+    scene = rng.normal(5.0, 1.5, 20_000)  # feature px: the scene spans about 0..10
+    near = np.full(30, 30.0)  # a small near object: 30 values at one candidate
+    stray = rng.integers(-48, 49, 100)  # wrong matches of a wide search, one or two per candidate
+    lo, hi = support_range(torch.tensor(np.concatenate([scene, near, stray]), dtype=torch.float32), -48, 48)
+    assert lo % 4 == 0 and hi % 4 == 0
+    assert -8 <= lo <= scene.min() - SUPPORT_MARGIN + 4 and 30 + SUPPORT_MARGIN <= hi <= 36
+    assert support_range(torch.tensor(scene, dtype=torch.float32), 2, 9) == (2, 9)  # within the asked range
+    assert support_range(torch.zeros(10), -48, 48) == (-48, 48)  # no evidence: unchanged
+
+
+def test_a_wider_search_range_gives_the_same_maps(backend):
+    """The second correlation pass runs over the candidates the scene uses, so a search range far
+    wider than the scene ends on the same candidates as a tight one (quantised ends)."""
+    pair, _ = synthetic_pair(256, 128, DisparityRange(2, 18), seed=4)
+    tight = backend.estimate(pair, DisparityRange(-16, 32))  # feature candidates -4..8
+    wide = backend.estimate(pair, DisparityRange(-100, 100))
+    for a, b in ((tight.left, wide.left), (tight.right, wide.right)):
+        assert np.mean(np.abs(a - b) > 0.01) < 0.001
+    plain = create_backend("learned", device="cpu", narrow_range=False)
+    wide_plain = plain.estimate(pair, DisparityRange(-100, 100))
+    changed = np.mean(np.abs(tight.left - wide_plain.left) > 0.01)
+    assert changed > np.mean(np.abs(tight.left - wide.left) > 0.01)  # without the second pass
