@@ -49,7 +49,7 @@ def _values(src, dx, delta, out):
 def _cost_row(ref, oth_padded, vals, outside, out):
     """Per-pixel costs of one row into ``out`` (uint8, ``W``): ``ref`` the row's signatures,
     ``oth_padded`` the other view's row with a -1 column each side, ``vals`` the candidate's
-    values. Branch-free, so that it vectorises (gather, bit count)."""
+    values. No data-dependent branches (the padding columns stand for matches outside)."""
     w = ref.shape[0]
     for x in range(w):
         xf = min(max(np.rint(np.float32(x) - vals[x]), np.float32(-1.0)), np.float32(w))
