@@ -29,7 +29,14 @@ from .base import register_backend
 from .borders import flat_margin
 from .model.completion import fill_background_torch
 from .model.full import semi_dense_masks
-from .model.semidense import Regression, SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
+from .model.semidense import (
+    SCALE,
+    Regression,
+    SemiDenseNet,
+    candidate_range,
+    lr_consistent,
+    upsample_to_input,
+)
 from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
@@ -127,19 +134,22 @@ def resolve_device(device: str) -> torch.device:
 
 # Range narrowing (LearnedBackend ``narrow_range``): the candidates a second correlation pass keeps.
 SUPPORT_MIN_COUNT = 4  # semi-dense values a candidate needs to count as part of the scene ...
-SUPPORT_MIN_SHARE = 5e-4  # ... or this share of them, whichever is larger
+SUPPORT_MIN_SHARE = 1e-3  # ... or this share of them, whichever is larger (0.05 % let Cones'
+# clusters of wrong but left-right consistent matches at -150 px count at -192..192)
 SUPPORT_MARGIN = 3  # candidates kept beyond the supported ones (feature px: 12 input px)
 SUPPORT_QUANTUM = 4  # the narrowed ends are multiples of this (the same ends for nearby supports)
 SUPPORT_MIN_VALUES = 64  # fewer semi-dense values than this: no evidence, the range stays
 
 
-def support_range(values: torch.Tensor, kmin: int, kmax: int) -> tuple[int, int]:
+def support_range(
+    values: torch.Tensor, kmin: int, kmax: int, margin: int = SUPPORT_MARGIN, quantum: int = SUPPORT_QUANTUM
+) -> tuple[int, int]:
     """Feature-scale candidates ``[lo, hi]`` within ``[kmin, kmax]`` that the scene uses: from the
     lowest to the highest candidate holding at least ``max(SUPPORT_MIN_COUNT, SUPPORT_MIN_SHARE *
     n)`` of the ``n`` semi-dense ``values`` (feature px, left-right checked), widened by
-    ``SUPPORT_MARGIN`` and rounded outwards to multiples of ``SUPPORT_QUANTUM``. Scattered wrong
-    matches of a wide search range (a few at each far candidate) do not count; a small near object
-    (tens of values at one depth) does. Too few values: ``(kmin, kmax)``."""
+    ``margin`` and rounded outwards to multiples of ``quantum``. Scattered wrong matches of a
+    wide search range (a few at each far candidate) do not count; a small near object (tens of
+    values at one depth) does. Too few values: ``(kmin, kmax)``."""
     v = values.flatten()
     v = v[torch.isfinite(v)]
     if v.numel() < SUPPORT_MIN_VALUES:
@@ -148,10 +158,9 @@ def support_range(values: torch.Tensor, kmin: int, kmax: int) -> tuple[int, int]
     held = torch.nonzero(counts >= max(SUPPORT_MIN_COUNT, SUPPORT_MIN_SHARE * v.numel()))
     if held.numel() == 0:
         return kmin, kmax
-    lo = int(held.min()) + kmin - SUPPORT_MARGIN
-    hi = int(held.max()) + kmin + SUPPORT_MARGIN
-    q = SUPPORT_QUANTUM
-    return max(kmin, math.floor(lo / q) * q), min(kmax, math.ceil(hi / q) * q)
+    lo = int(held.min()) + kmin - margin
+    hi = int(held.max()) + kmin + margin
+    return max(kmin, math.floor(lo / quantum) * quantum), min(kmax, math.ceil(hi / quantum) * quantum)
 
 
 def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]]:
@@ -191,8 +200,13 @@ class LearnedBackend:
     :func:`confidence_from_lr_torch` of the final maps. ``narrow_range``: after the
     correlation over the asked range, a second pass over the candidates the scene uses
     (:func:`support_range` of the left-right checked values), so that a search range far wider
-    than the scene gives the maps of a tight one (dev, -192..192 against the datasets' ranges:
-    Cones bad-2 +0.66 -> +0.35 pp, KITTI +0.43 -> +0.24; Middlebury 2006 -0.05 -> +0.17). Frames above
+    than the scene gives the maps of a tight one (dev, -192..192 against the datasets' ranges,
+    with the block matching: |delta bad-2| 0.30 / 0.22 / 0.03 / 0.09 / 0.26 pp on Middlebury 2006 /
+    Cones / motorcycle / MiddEval3 / KITTI, against 0.05 / 0.66 / 0.01 / 0.16 / 0.43 without the
+    second pass). ``block_matching``: the propagation first offers each pixel the value of a
+    census block matching at half resolution over the scene's support
+    (:func:`.propagation.block_match`, left-right checked): structures a few px wide that the
+    1/4-scale network never held (dev bad-2 8.84 -> 8.30 % on Middlebury 2006). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
@@ -216,8 +230,9 @@ class LearnedBackend:
         speckle_range: float = SPECKLE_RANGE,
         final_median: int = FINAL_MEDIAN,
         narrow_range: bool = True,
+        block_matching: bool = True,
     ) -> None:
-        self.narrow_range = narrow_range
+        self.narrow_range, self.block_matching = narrow_range, block_matching
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = (
@@ -280,12 +295,18 @@ class LearnedBackend:
         fused = self.bf16 and self.device.type == "cpu"
         fl, fr = self._features(lt, rt, fused)
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
+        search = (drange.dmin, drange.dmax)  # input px: what the block-matching seeds search
         if self.narrow_range:  # a second pass over the candidates the scene uses
             ml, mr = semi_dense_masks(reg_l, reg_r, self.net.tau)
-            lo, hi = support_range(torch.cat([reg_l.disp[ml], reg_r.disp[mr]]), kmin, kmax)
+            values = torch.cat([reg_l.disp[ml], reg_r.disp[mr]])
+            lo, hi = support_range(values, kmin, kmax)
             if (lo, hi) != (kmin, kmax):
                 log.debug("candidates %d..%d narrowed to %d..%d (feature px)", kmin, kmax, lo, hi)
                 reg_l, reg_r = s1.regress_features(fl, fr, lo, hi, valid_width=math.ceil(w / 4))
+            # The block matching searches the scene's own support (one candidate of margin, not
+            # rounded), so that a tight and a wide search range give it the same candidates.
+            lo, hi = support_range(values, kmin, kmax, margin=1, quantum=1)
+            search = (max(drange.dmin, SCALE * lo), min(drange.dmax, SCALE * hi))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
             out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused)
         d_l = out.left.full.float()[0, :h, :w]
@@ -298,6 +319,7 @@ class LearnedBackend:
             up[f"seed_{name}"] = d[0].float()  # stage 1's own map: a propagation candidate
             m_up = F.interpolate(m[:, None].float(), scale_factor=4, mode="nearest")[0, 0, :h, :w]
             up[f"valid_{name}"] = m_up > 0.5
+        up["search"] = torch.tensor(search)
         return {"d_left": d_l, "d_right": d_r, **up}
 
     def estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity:
@@ -317,8 +339,16 @@ class LearnedBackend:
                 seeds = None
                 if "seed_left" in run:
                     seeds = (run["seed_left"].cpu().numpy(), run["seed_right"].cpu().numpy())
+                search = run.get("search") if self.block_matching else None
                 d_l, d_r = propagate_views(
-                    g_l, g_r, d_l, d_r, *self.propagation, margins=margins, seeds=seeds
+                    g_l,
+                    g_r,
+                    d_l,
+                    d_r,
+                    *self.propagation,
+                    margins=margins,
+                    seeds=seeds,
+                    match_range=None if search is None else (float(search[0]), float(search[1])),
                 )
                 run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
             if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
@@ -333,7 +363,7 @@ class LearnedBackend:
             run["r_left"], run["r_right"] = confidence_from_lr_torch(
                 run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
             )
-            res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_")}
+            res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
             for k, v in res.items():
                 if k not in acc:

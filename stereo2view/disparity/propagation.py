@@ -23,6 +23,7 @@ reference, ``flip(left)`` as the other view), which has the same sign. Arrays ar
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
@@ -58,6 +59,15 @@ STEP_MARGIN = 1.0  # bits per window pixel a moved value must win by: more than 
 HALF_WINDOW = 5
 SEED_WINDOW = 5
 FULL_WINDOW = 3
+# Block-matching seeds (``propagate_views(match_range=...)``): winner-take-all census matching at
+# half resolution over the search range, 5x5 boxes (10x10 px of the full image), left-right
+# checked. A 1/4-scale network cannot hold a structure a few px wide; a full-search matcher at
+# half resolution can, where its match is clearly better. Winner-take-all values carry no
+# smoothness, so they must win by 2 bits a window pixel (4x a neighbour's margin; on the dev sets
+# 0.5 and 1 let wrong matches on KITTI's road through: D1 3.0 and 2.8 % against 2.2 %).
+MATCH_WINDOW = 5
+MATCH_MARGIN = 2.0
+MATCH_LR_TOL = 1.0  # half-resolution px
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -241,6 +251,67 @@ def _choose_numpy(
     return best
 
 
+def block_match(
+    c_ref: np.ndarray, c_other: np.ndarray, dmin: int, dmax: int, window: int = MATCH_WINDOW, dead: int = 0
+) -> np.ndarray:
+    """Winner-take-all integer disparity ``(H, W)`` float32 px of the reference view over
+    ``[dmin, dmax]``: per pixel the candidate whose :func:`census` cost, summed over a ``window``
+    box, is lowest (ties: the smaller candidate). A match outside the other view, or in its first
+    ``dead`` columns, costs ``OUTSIDE_BITS`` a pixel."""
+    if c_ref.shape != c_other.shape:
+        raise ValueError(f"signatures {c_ref.shape} and {c_other.shape} differ")
+    if dmin > dmax:
+        raise ValueError(f"empty range {dmin}..{dmax}")
+    h, w = c_ref.shape
+    ref = np.ascontiguousarray(c_ref, dtype=np.int32)
+    other = np.array(c_other, dtype=np.int32)
+    other[:, : max(0, dead)] = -1
+    best = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)  # box costs <= 24 * window^2
+    arg = np.zeros((h, w), np.float32)
+    cost = np.empty((h, w), np.uint8)
+    for d in range(dmin, dmax + 1):
+        cost.fill(OUTSIDE_BITS)
+        lo, hi = max(d, 0), min(w + d, w)  # reference columns x whose match x - d is in the view
+        if lo < hi:
+            sig = other[:, lo - d : hi - d]
+            part = np.bitwise_count(np.bitwise_xor(ref[:, lo:hi], sig).view(np.uint32))
+            np.copyto(part, np.uint8(OUTSIDE_BITS), where=sig == -1)
+            cost[:, lo:hi] = part
+        box = cv2.boxFilter(
+            cost, cv2.CV_16U, (window, window), normalize=False, borderType=cv2.BORDER_REPLICATE
+        )
+        take = box < best
+        np.copyto(best, box, where=take)
+        arg[take] = d
+    return arg
+
+
+def lr_checked(d_ref: np.ndarray, d_other: np.ndarray, tol: float, sign: int = -1) -> np.ndarray:
+    """``(H, W)`` bool: where the reference map's match ``x + sign * d`` lies in the other view
+    and the other map agrees there within ``tol`` px (``sign=-1``: a left-referenced map against
+    the right one; ``+1``: the right one against the left)."""
+    h, w = d_ref.shape
+    x = np.arange(w, dtype=np.float32)[None, :] + np.float32(sign) * d_ref
+    xi = np.rint(x).astype(np.int64)
+    inside = (xi >= 0) & (xi < w)
+    there = np.take_along_axis(d_other, np.clip(xi, 0, w - 1), axis=1)
+    return inside & (np.abs(d_ref - there) <= tol)
+
+
+def _matched_seeds(
+    sigs: tuple[np.ndarray, np.ndarray], dmin: int, dmax: int, margins: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`block_match` maps of both views (the right one as the mirrored problem) at the
+    signatures' resolution, NaN where the two disagree by more than ``MATCH_LR_TOL``."""
+    c_l, c_r = sigs
+    with ThreadPoolExecutor(2) as pool:
+        left = pool.submit(block_match, c_l, c_r, dmin, dmax, MATCH_WINDOW, margins[1])
+        right = pool.submit(block_match, c_r[:, ::-1], c_l[:, ::-1], dmin, dmax, MATCH_WINDOW, margins[0])
+        m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
+    ok_l, ok_r = lr_checked(m_l, m_r, MATCH_LR_TOL, -1), lr_checked(m_r, m_l, MATCH_LR_TOL, +1)
+    return np.where(ok_l, m_l, np.nan).astype(np.float32), np.where(ok_r, m_r, np.nan).astype(np.float32)
+
+
 def _signatures(g_l: np.ndarray, g_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`census` of both grey views, side by side."""
     with ThreadPoolExecutor(2) as pool:
@@ -282,6 +353,7 @@ def propagate_views(
     margins: tuple[int, int] = (0, 0),
     seeds: tuple[np.ndarray, np.ndarray] | None = None,
     engine: str = "numba",
+    match_range: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (``HALF_WINDOW`` boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
@@ -292,7 +364,11 @@ def propagate_views(
     ``seeds``: another left- and right-referenced map (the semi-dense stage's own values, before
     completion) that each pixel may take first, at full resolution, where it matches better
     (:func:`adopt`): completion smooths away thin near structures that stage 1 still saw.
-    ``engine``: the choice step's implementation (:func:`_choose`; same result)."""
+    ``match_range``: ``(dmin, dmax)`` px: first of all, each pixel may take the value of a
+    census block matching at half resolution over that range (:func:`block_match`, both views,
+    left-right checked), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
+    small structures the 1/4-scale network never held. ``engine``: the choice step's
+    implementation (:func:`_choose`; same result)."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
             raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
@@ -301,19 +377,35 @@ def propagate_views(
     d_r = np.array(d_right, dtype=np.float32)
     if seeds is not None and any(x.shape != d_left.shape for x in seeds):
         raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
-    full_sigs = _signatures(left, right) if seeds is not None or full_rounds else None
+    full_sigs = _signatures(left, right) if seeds is not None or full_rounds or match_range else None
+    size = (w // 2, h // 2)
+
+    def down(a: np.ndarray, interp: int) -> np.ndarray:
+        return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), size, interpolation=interp)
+
+    def up(a: np.ndarray) -> np.ndarray:
+        return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
+
+    half_sigs = (
+        _signatures(down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA))
+        if (half_rounds or match_range is not None) and h >= 16 and w >= 16
+        else None
+    )
+    half_margins = (margins[0] // 2, margins[1] // 2)
+    if match_range is not None and half_sigs is not None and full_sigs is not None:
+        lo, hi = math.floor(match_range[0] / 2), math.ceil(match_range[1] / 2)
+        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_sigs, lo, hi, half_margins))
+        # no seed where the views disagree: the map's own value, which cannot win
+        m_l, m_r = np.where(np.isnan(m_l), d_l, m_l), np.where(np.isnan(m_r), d_r, m_r)
+        take_matches = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)
+        d_l, d_r = _both(full_sigs, d_l, d_r, take_matches, margins, (m_l, m_r))
     if seeds is not None and full_sigs is not None:
         take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN, engine=engine)
         d_l, d_r = _both(full_sigs, d_l, d_r, take_seeds, margins, seeds)
-    if half_rounds and h >= 16 and w >= 16:
-        size = (w // 2, h // 2)
-
-        def down(a: np.ndarray, interp: int) -> np.ndarray:
-            return cv2.resize(np.ascontiguousarray(a, dtype=np.float32), size, interpolation=interp)
-
+    if half_rounds and half_sigs is not None:
         old_l, old_r = down(d_l, cv2.INTER_NEAREST) / 2, down(d_r, cv2.INTER_NEAREST) / 2
         new_l, new_r = _both(
-            _signatures(down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA)),
+            half_sigs,
             old_l,
             old_r,
             partial(
@@ -324,11 +416,11 @@ def propagate_views(
                 steps=STEPS_HALF,
                 engine=engine,
             ),
-            (margins[0] // 2, margins[1] // 2),
+            half_margins,
         )
         for new, old, full in ((new_l, old_l, d_l), (new_r, old_r, d_r)):
-            changed = cv2.resize((new != old).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-            np.copyto(full, cv2.resize(2 * new, (w, h), interpolation=cv2.INTER_NEAREST), where=changed)
+            changed = up((new != old).astype(np.uint8)) > 0
+            np.copyto(full, up(2 * new), where=changed)
     if full_rounds and full_sigs is not None:
         at_full = partial(
             propagate, window=FULL_WINDOW, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL, engine=engine

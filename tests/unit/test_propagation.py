@@ -160,3 +160,41 @@ def test_compiled_choice_equals_the_numpy_reference(window):
         assert (ref != d).mean() > 0.2  # the candidates do change the map
     with pytest.raises(ValueError, match="own value"):
         _choose(c_ref, other, maps, cands[1:], window, 0)
+
+
+def test_block_matching_finds_the_scene_and_checks_both_views():
+    from stereo2view.disparity.propagation import block_match, lr_checked
+
+    left, right, gt_l, gt_r = _scene(seed=6)
+    c_l, c_r = census(left), census(right)
+    m_l = block_match(c_l, c_r, -4, 16)
+    m_r = block_match(c_r[:, ::-1], c_l[:, ::-1], -4, 16)[:, ::-1]
+    inner = (slice(20, 44), slice(66, 94))  # the square, away from its edges
+    bg = (slice(50, 62), slice(20, 140))  # background rows below it
+    assert (m_l[inner] == 10).mean() > 0.95 and (m_l[bg] == 2).mean() > 0.95
+    assert (m_r[bg] == 2).mean() > 0.95
+    ok = lr_checked(m_l, m_r, 1.0)
+    assert ok[inner].mean() > 0.95 and ok[bg].mean() > 0.95
+    assert lr_checked(m_l, m_r + 5, 1.0).mean() < 0.02  # the views disagree (but where by chance)
+    assert not lr_checked(np.full_like(m_l, 200.0), m_r, 1.0).any()  # every match leaves the view
+
+
+def test_block_matching_seeds_bring_back_a_structure_the_maps_lack():
+    """A near bar 6 px wide that neither input map holds (a 1/4-scale network smooths it away,
+    and no neighbour has its value): the half-resolution block matching over the range finds it."""
+    rng = np.random.default_rng(8)
+    h, w, d_bg, d_fg, x0, x1 = 64, 192, 3, 14, 90, 96
+    tex_bg, tex_fg = rng.random((h, w + 32), dtype=np.float32), rng.random((h, w + 32), dtype=np.float32)
+    left = tex_bg[:, :w].copy()
+    left[:, x0:x1] = tex_fg[:, x0:x1]
+    xs = np.arange(w)
+    right = tex_bg[:, xs + d_bg]
+    bar = (xs + d_fg >= x0) & (xs + d_fg < x1)
+    right[:, bar] = tex_fg[:, (xs + d_fg)[bar]]
+    flat = np.full((h, w), float(d_bg), np.float32)
+    without, _ = propagate_views(left, right, flat, flat)
+    with_bm, _ = propagate_views(left, right, flat, flat, match_range=(-8, 24))
+    rows = slice(8, 56)
+    assert (np.abs(without[rows, x0 + 1 : x1 - 1] - d_fg) < 1).mean() < 0.1
+    assert (np.abs(with_bm[rows, x0 + 1 : x1 - 1] - d_fg) < 1).mean() > 0.8
+    assert (np.abs(with_bm[rows, 20:70] - d_bg) < 1).mean() > 0.95  # the background stays
