@@ -68,6 +68,7 @@ FULL_WINDOW = 3
 MATCH_WINDOW = 5
 MATCH_MARGIN = 2.0
 MATCH_LR_TOL = 1.0  # half-resolution px
+MATCH_MAX_CANDIDATES = 256  # at half resolution (a span of 512 px): wider, no block matching (its time)
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -367,7 +368,8 @@ def propagate_views(
     ``match_range``: ``(dmin, dmax)`` px: first of all, each pixel may take the value of a
     census block matching at half resolution over that range (:func:`block_match`, both views,
     left-right checked), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
-    small structures the 1/4-scale network never held. ``engine``: the choice step's
+    small structures the 1/4-scale network never held (skipped over ``MATCH_MAX_CANDIDATES``
+    half-resolution candidates or more: its time grows with the span). ``engine``: the choice step's
     implementation (:func:`_choose`; same result)."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
@@ -392,9 +394,14 @@ def propagate_views(
         else None
     )
     half_margins = (margins[0] // 2, margins[1] // 2)
-    if match_range is not None and half_sigs is not None and full_sigs is not None:
-        lo, hi = math.floor(match_range[0] / 2), math.ceil(match_range[1] / 2)
-        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_sigs, lo, hi, half_margins))
+    span = None if match_range is None else (math.floor(match_range[0] / 2), math.ceil(match_range[1] / 2))
+    if (
+        span is not None
+        and span[1] - span[0] < MATCH_MAX_CANDIDATES
+        and half_sigs is not None
+        and full_sigs is not None
+    ):
+        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_sigs, *span, half_margins))
         # no seed where the views disagree: the map's own value, which cannot win
         m_l, m_r = np.where(np.isnan(m_l), d_l, m_l), np.where(np.isnan(m_r), d_r, m_r)
         take_matches = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)
