@@ -11,7 +11,10 @@ cheapest candidate per pixel. Each round also proposes the pixel's own value mov
 (PatchMatch's refinement step, without randomness so that a frame always gives the same map):
 a 1/4-scale network is often off by 2-4 px on slanted and thin surfaces, where no neighbour holds
 the right value. Rounds at half resolution reach twice as far; the full-resolution rounds then
-settle the edges. No search range is involved (the caller clips the result to its own). The
+settle the edges. Before the rounds, each pixel may take the value of a census block matching at
+half resolution over the scene's range (:func:`block_match`, left-right checked, with a larger
+margin): a structure a few px wide that no neighbour holds. Otherwise no search range is
+involved (the caller clips the result to its own). The
 choice step runs compiled (:mod:`.propagation_kernel`, one pass per row for all candidates); the
 numpy version, one whole candidate map at a time, is kept as its reference (``engine="numpy"``).
 
@@ -31,6 +34,7 @@ from functools import partial
 import cv2
 import numpy as np
 
+from .postprocess import lr_check
 from .propagation_kernel import choose_kernel
 
 CENSUS_RADIUS = 2  # 5x5 signatures: 24 bits
@@ -287,18 +291,6 @@ def block_match(
     return arg
 
 
-def lr_checked(d_ref: np.ndarray, d_other: np.ndarray, tol: float, sign: int = -1) -> np.ndarray:
-    """``(H, W)`` bool: where the reference map's match ``x + sign * d`` lies in the other view
-    and the other map agrees there within ``tol`` px (``sign=-1``: a left-referenced map against
-    the right one; ``+1``: the right one against the left)."""
-    h, w = d_ref.shape
-    x = np.arange(w, dtype=np.float32)[None, :] + np.float32(sign) * d_ref
-    xi = np.rint(x).astype(np.int64)
-    inside = (xi >= 0) & (xi < w)
-    there = np.take_along_axis(d_other, np.clip(xi, 0, w - 1), axis=1)
-    return inside & (np.abs(d_ref - there) <= tol)
-
-
 def _matched_seeds(
     sigs: tuple[np.ndarray, np.ndarray], dmin: int, dmax: int, margins: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -309,7 +301,7 @@ def _matched_seeds(
         left = pool.submit(block_match, c_l, c_r, dmin, dmax, MATCH_WINDOW, margins[1])
         right = pool.submit(block_match, c_r[:, ::-1], c_l[:, ::-1], dmin, dmax, MATCH_WINDOW, margins[0])
         m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
-    ok_l, ok_r = lr_checked(m_l, m_r, MATCH_LR_TOL, -1), lr_checked(m_r, m_l, MATCH_LR_TOL, +1)
+    ok_l, ok_r = lr_check(m_l, m_r, MATCH_LR_TOL)
     return np.where(ok_l, m_l, np.nan).astype(np.float32), np.where(ok_r, m_r, np.nan).astype(np.float32)
 
 
@@ -379,7 +371,9 @@ def propagate_views(
     d_r = np.array(d_right, dtype=np.float32)
     if seeds is not None and any(x.shape != d_left.shape for x in seeds):
         raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
-    full_sigs = _signatures(left, right) if seeds is not None or full_rounds or match_range else None
+    full_sigs = (
+        _signatures(left, right) if seeds is not None or full_rounds or match_range is not None else None
+    )
     size = (w // 2, h // 2)
 
     def down(a: np.ndarray, interp: int) -> np.ndarray:
