@@ -72,6 +72,11 @@ FULL_WINDOW = 3
 MATCH_WINDOW = 5
 MATCH_MARGIN = 2.0
 MATCH_LR_TOL = 1.0  # half-resolution px
+# Texture a block match needs: the grey level's standard deviation over its box (half resolution,
+# grey in [0, 1]; 0.005 is about 1.3 of 255 levels). In flat and smoothly shaded areas every
+# candidate costs about the same and winner-take-all lands on the range's ends (a CG clip's walls:
+# 9 % of the pixels moved, the views' left-right agreement 91.5 -> 89.3 %; gated, 91.4 %).
+MATCH_MIN_STD = 0.005
 MATCH_MAX_CANDIDATES = 256  # at half resolution (a span of 512 px): wider, no block matching (its time)
 
 
@@ -292,17 +297,27 @@ def block_match(
 
 
 def _matched_seeds(
-    sigs: tuple[np.ndarray, np.ndarray], dmin: int, dmax: int, margins: tuple[int, int]
+    greys: tuple[np.ndarray, np.ndarray],
+    sigs: tuple[np.ndarray, np.ndarray],
+    dmin: int,
+    dmax: int,
+    margins: tuple[int, int],
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`block_match` maps of both views (the right one as the mirrored problem) at the
-    signatures' resolution, NaN where the two disagree by more than ``MATCH_LR_TOL``."""
+    resolution of ``greys`` and their signatures ``sigs``, NaN where the two disagree by more
+    than ``MATCH_LR_TOL`` and where the image is flatter than ``MATCH_MIN_STD`` over the box."""
     c_l, c_r = sigs
     with ThreadPoolExecutor(2) as pool:
         left = pool.submit(block_match, c_l, c_r, dmin, dmax, MATCH_WINDOW, margins[1])
         right = pool.submit(block_match, c_r[:, ::-1], c_l[:, ::-1], dmin, dmax, MATCH_WINDOW, margins[0])
         m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
     ok_l, ok_r = lr_check(m_l, m_r, MATCH_LR_TOL)
-    return np.where(ok_l, m_l, np.nan).astype(np.float32), np.where(ok_r, m_r, np.nan).astype(np.float32)
+    box = (MATCH_WINDOW, MATCH_WINDOW)
+    out = []
+    for m, ok, g in ((m_l, ok_l, greys[0]), (m_r, ok_r, greys[1])):
+        var = cv2.blur(g * g, box) - np.square(cv2.blur(g, box))
+        out.append(np.where(ok & (var >= MATCH_MIN_STD**2), m, np.nan).astype(np.float32))
+    return out[0], out[1]
 
 
 def _signatures(g_l: np.ndarray, g_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,7 +374,7 @@ def propagate_views(
     (:func:`adopt`): completion smooths away thin near structures that stage 1 still saw.
     ``match_range``: ``(dmin, dmax)`` px: first of all, each pixel may take the value of a
     census block matching at half resolution over that range (:func:`block_match`, both views,
-    left-right checked), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
+    left-right checked, textured), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
     small structures the 1/4-scale network never held (skipped over ``MATCH_MAX_CANDIDATES``
     half-resolution candidates or more: its time grows with the span). ``engine``: the choice step's
     implementation (:func:`_choose`; same result)."""
@@ -382,20 +397,22 @@ def propagate_views(
     def up(a: np.ndarray) -> np.ndarray:
         return cv2.resize(a, (w, h), interpolation=cv2.INTER_NEAREST)
 
-    half_sigs = (
-        _signatures(down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA))
+    half_greys = (
+        (down(left, cv2.INTER_AREA), down(right, cv2.INTER_AREA))
         if (half_rounds or match_range is not None) and h >= 16 and w >= 16
         else None
     )
+    half_sigs = _signatures(*half_greys) if half_greys is not None else None
     half_margins = (margins[0] // 2, margins[1] // 2)
     span = None if match_range is None else (math.floor(match_range[0] / 2), math.ceil(match_range[1] / 2))
     if (
         span is not None
         and span[1] - span[0] < MATCH_MAX_CANDIDATES
+        and half_greys is not None
         and half_sigs is not None
         and full_sigs is not None
     ):
-        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_sigs, *span, half_margins))
+        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_greys, half_sigs, *span, half_margins))
         # no seed where the views disagree: the map's own value, which cannot win
         m_l, m_r = np.where(np.isnan(m_l), d_l, m_l), np.where(np.isnan(m_r), d_r, m_r)
         take_matches = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)

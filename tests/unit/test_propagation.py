@@ -197,3 +197,16 @@ def test_block_matching_seeds_bring_back_a_structure_the_maps_lack():
     assert (np.abs(without[rows, x0 + 1 : x1 - 1] - d_fg) < 1).mean() < 0.1
     assert (np.abs(with_bm[rows, x0 + 1 : x1 - 1] - d_fg) < 1).mean() > 0.8
     assert (np.abs(with_bm[rows, 20:70] - d_bg) < 1).mean() > 0.95  # the background stays
+
+
+def test_block_matching_leaves_flat_areas_alone():
+    """Where the image is flat (sensor noise only), every candidate costs about the same and a
+    winner-take-all match is chance: no block-matching seed is offered there."""
+    rng = np.random.default_rng(9)
+    h, w = 48, 128
+    left = (0.5 + rng.normal(0, 0.001, (h, w))).astype(np.float32)
+    right = (0.5 + rng.normal(0, 0.001, (h, w))).astype(np.float32)
+    flat = np.full((h, w), 4.0, np.float32)
+    a, b = propagate_views(left, right, flat, flat, half_rounds=0, full_rounds=0, match_range=(-16, 16))
+    np.testing.assert_array_equal(a, flat)
+    np.testing.assert_array_equal(b, flat)
