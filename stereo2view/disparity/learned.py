@@ -201,12 +201,13 @@ class LearnedBackend:
     correlation over the asked range, a second pass over the candidates the scene uses
     (:func:`support_range` of the left-right checked values), so that a search range far wider
     than the scene gives the maps of a tight one (dev, -192..192 against the datasets' ranges,
-    with the block matching: |delta bad-2| 0.30 / 0.22 / 0.03 / 0.09 / 0.26 pp on Middlebury 2006 /
-    Cones / motorcycle / MiddEval3 / KITTI, against 0.05 / 0.66 / 0.01 / 0.16 / 0.43 without the
-    second pass). ``block_matching``: the propagation first offers each pixel the value of a
+    mean per-sample |delta bad-2|: 0.50 / 0.12 / 0.11 / 0.07 / 0.19 pp on Middlebury 2006 /
+    Cones / motorcycle / MiddEval3 / KITTI, against 0.33 / 0.65 / 0.01 / 0.15 / 0.43 for the
+    chain before). ``block_matching``: the propagation first offers each pixel the value of a
     census block matching at half resolution over the scene's support
-    (:func:`.propagation.block_match`, left-right checked): structures a few px wide that the
-    1/4-scale network never held (dev bad-2 8.84 -> 8.30 % on Middlebury 2006). Frames above
+    (:func:`.propagation.block_match`, left-right checked, textured areas only): structures a
+    few px wide that the 1/4-scale network never held (dev bad-2 8.84 -> 8.25 % on Middlebury
+    2006). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
