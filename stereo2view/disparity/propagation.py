@@ -30,6 +30,7 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -166,9 +167,16 @@ def _inputs(
         raise ValueError(f"signatures {c_ref.shape}, {c_other.shape} and map {d.shape} differ")
     if window < 1 or window % 2 == 0:
         raise ValueError(f"window must be odd and >= 1, got {window}")
-    other = np.array(c_other, dtype=np.int32)
-    other[:, : max(0, dead)] = -1  # reads as outside the view (see _choose)
+    other = _with_dead(c_other, dead)
     return np.ascontiguousarray(c_ref, dtype=np.int32), other, np.ascontiguousarray(d, dtype=np.float32)
+
+
+def _with_dead(c_other: np.ndarray, dead: int) -> np.ndarray:
+    """An int32 copy of the other view's signatures, its first ``dead`` columns -1: a match there
+    reads as outside the view."""
+    other = np.array(c_other, dtype=np.int32)
+    other[:, : max(0, dead)] = -1
+    return other
 
 
 Candidate = tuple[int, int, int, float, int]
@@ -274,8 +282,7 @@ def block_match(
         raise ValueError(f"empty range {dmin}..{dmax}")
     h, w = c_ref.shape
     ref = np.ascontiguousarray(c_ref, dtype=np.int32)
-    other = np.array(c_other, dtype=np.int32)
-    other[:, : max(0, dead)] = -1
+    other = _with_dead(c_other, dead)
     best = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)  # box costs <= 24 * window^2
     arg = np.zeros((h, w), np.float32)
     cost = np.empty((h, w), np.uint8)
@@ -298,7 +305,7 @@ def block_match(
 
 def _matched_seeds(
     greys: tuple[np.ndarray, np.ndarray],
-    sigs: tuple[np.ndarray, np.ndarray],
+    sigs: _Signatures,
     dmin: int,
     dmax: int,
     margins: tuple[int, int],
@@ -306,10 +313,11 @@ def _matched_seeds(
     """:func:`block_match` maps of both views (the right one as the mirrored problem) at the
     resolution of ``greys`` and their signatures ``sigs``, NaN where the two disagree by more
     than ``MATCH_LR_TOL`` and where the image is flatter than ``MATCH_MIN_STD`` over the box."""
-    c_l, c_r = sigs
     with ThreadPoolExecutor(2) as pool:
-        left = pool.submit(block_match, c_l, c_r, dmin, dmax, MATCH_WINDOW, margins[1])
-        right = pool.submit(block_match, c_r[:, ::-1], c_l[:, ::-1], dmin, dmax, MATCH_WINDOW, margins[0])
+        left = pool.submit(block_match, sigs.left, sigs.right, dmin, dmax, MATCH_WINDOW, margins[1])
+        right = pool.submit(
+            block_match, sigs.mirrored_right, sigs.mirrored_left, dmin, dmax, MATCH_WINDOW, margins[0]
+        )
         m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
     ok_l, ok_r = lr_check(m_l, m_r, MATCH_LR_TOL)
     box = (MATCH_WINDOW, MATCH_WINDOW)
@@ -320,15 +328,27 @@ def _matched_seeds(
     return out[0], out[1]
 
 
-def _signatures(g_l: np.ndarray, g_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`census` of both grey views, side by side."""
+class _Signatures(NamedTuple):
+    """:func:`census` of both views, and mirrored (the right view's problem: ``flip(right)`` as the
+    reference, ``flip(left)`` as the other view; mirroring permutes the census bits of both views
+    alike, which leaves every Hamming distance unchanged)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    mirrored_right: np.ndarray
+    mirrored_left: np.ndarray
+
+
+def _signatures(g_l: np.ndarray, g_r: np.ndarray) -> _Signatures:
+    """:func:`census` of both grey views, side by side, and their mirrored copies (made once for
+    every step that uses them)."""
     with ThreadPoolExecutor(2) as pool:
         c_l, c_r = pool.map(census, (g_l, g_r))
-    return c_l, c_r
+    return _Signatures(c_l, c_r, c_r[:, ::-1].copy(), c_l[:, ::-1].copy())
 
 
 def _both(
-    sigs: tuple[np.ndarray, np.ndarray],
+    sigs: _Signatures,
     d_l: np.ndarray,
     d_r: np.ndarray,
     fn: Callable[..., np.ndarray],
@@ -337,16 +357,13 @@ def _both(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``fn(c_ref, c_other, d[, seed], dead=...)`` (:func:`propagate` or :func:`adopt`) on both
     views, ``sigs`` their :func:`_signatures`: the right one as the mirrored problem."""
-    c_l, c_r = sigs
-    # numpy runs one core per call; the two views are independent, so they run side by side
-    # (numpy and OpenCV release the GIL).
+    # The kernels run one core per call; the two views are independent, so they run side by side
+    # (numba, numpy and OpenCV release the GIL).
     with ThreadPoolExecutor(2) as pool:
         extra_l = (seeds[0],) if seeds is not None else ()
-        left = pool.submit(fn, c_l, c_r, d_l, *extra_l, dead=margins[1])
-        # The mirrored problem with the signatures flipped: mirroring permutes the census bits of
-        # both views alike, which leaves every Hamming distance unchanged.
+        left = pool.submit(fn, sigs.left, sigs.right, d_l, *extra_l, dead=margins[1])
         extra_r = (seeds[1][:, ::-1].copy(),) if seeds is not None else ()
-        flip = c_r[:, ::-1].copy(), c_l[:, ::-1].copy(), d_r[:, ::-1].copy(), *extra_r
+        flip = sigs.mirrored_right, sigs.mirrored_left, d_r[:, ::-1].copy(), *extra_r
         right = pool.submit(fn, *flip, dead=margins[0])
         return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
 
