@@ -7,8 +7,14 @@ glibc's ``malloc`` serves a block above its mmap threshold (32 MiB at most) with
 costs a fault. :func:`retain_freed_memory` turns both off for the whole process
 (``M_MMAP_MAX = 0``, ``M_TRIM_THRESHOLD`` large): freed blocks stay in the heap and the next
 frame reuses them. Measured with ``benchmarks/speed_learned.py`` (``--system-malloc`` for the
-baseline: learned 2.07 against 3.08 s a 1080p pair back to back, sgbm 1.93 against 2.31). The
-peak resident memory grows (freed blocks are kept): the 1080p pipeline's from 3.27 to 3.63 GB.
+baseline: learned 2.07 against 3.08 s a 1080p pair back to back, sgbm 1.93 against 2.31).
+
+It also caps glibc's arenas at ``_ARENAS`` (``M_ARENA_MAX``): by default every thread that
+allocates (decode, writer, the propagation's second view) gets an arena of its own, and with
+freed blocks kept each arena holds its own peak, so the process keeps the sum of the threads'
+peaks instead of the peak of their sum. The per-frame arrays are large and few, so the shared
+arenas' locks cost nothing measurable; the 1080p pipeline's peak fell from 3.15 to 2.73 GiB
+(learned, 20 frames, ``benchmarks/speed_pipeline.py``), at the same speed.
 
 It changes the process, so the CLI calls it (its process is its own); a library user may.
 """
@@ -26,6 +32,8 @@ __all__ = ["retain_freed_memory"]
 
 _M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h)
 _M_MMAP_MAX = -4
+_M_ARENA_MAX = -8
+_ARENAS = 2
 _TRIM_THRESHOLD = 2**31 - 1  # bytes (mallopt takes an int): the top of the heap is kept
 
 _done = False
@@ -46,7 +54,11 @@ def retain_freed_memory() -> bool:
     except (OSError, AttributeError):  # pragma: no cover - a glibc without mallopt
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    ok = mallopt(_M_MMAP_MAX, 0) == 1 and mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD) == 1
+    ok = (
+        mallopt(_M_MMAP_MAX, 0) == 1
+        and mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD) == 1
+        and mallopt(_M_ARENA_MAX, _ARENAS) == 1
+    )
     _done = ok
     log.debug("heap: freed memory %s", "kept for reuse" if ok else "handling unchanged (mallopt refused)")
     return ok

@@ -22,7 +22,6 @@ import dataclasses
 import logging
 import math
 import time
-from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from threading import Event
@@ -385,7 +384,7 @@ def run(
         loop = _Loop(cfg, backend, drange, positions, tfilter, sinks, seconds, plan.render_size)
         loop.threads = threads
         loop.convergence = convergence * (plan.render_size[0] / info.eye_width if plan.render_size else 1.0)
-        loop.history = deque(maxlen=warmup_frames(cfg)) if tfilter is not None else None
+        loop.warmup = warmup_frames(cfg)
         shown = (first, None if end is None else end - first) if shared else (0, total)
         if segments is not None and kept == end:  # the block is there already (a retried Ray task)
             log.info("segments %d-%d are complete already", segments[0], segments[1] - 1)
@@ -427,9 +426,12 @@ class _Loop:
         self.convergence = 0.0  # px at the views' size: zero-parallax disparity (HIT)
         self.threads = 1  # --threads: numba's pool in the writer thread
         self.repeated = 0  # frames converted that the source gave as a repeat (--on-bad-frame)
-        # (pair, raw disparity) of the last warmup_frames frames: the temporal filter is warmed
-        # up on them at each segment start
-        self.history: deque[tuple[StereoPair, Disparity]] | None = None
+        # The temporal filter each segment starts with: a fresh filter fed the raw disparities
+        # of the ``warmup`` frames before it (those this run sees), keyed by the segment's first
+        # position. One filter state instead of the frames and maps themselves (8 1080p pairs
+        # with their disparities held 0.8 GB).
+        self.warmup = 0
+        self.warmers: dict[int, TemporalFilter] = {}
 
     def run(
         self,
@@ -463,7 +465,9 @@ class _Loop:
             self.seconds["decode"] += s
 
         submitted, stopped = 0, False
-        with prefetch(pairs, 2, timed_decode) as queued, OrderedWorker(2) as writer:
+        # One frame queued on each side: the disparity is the slow stage, so deeper queues only
+        # hold frames (a 1080p pair with its maps is about 100 MB).
+        with prefetch(pairs, 1, timed_decode) as queued, OrderedWorker(1) as writer:
             for pair in queued:
                 if stop is not None and stop.is_set():
                     # the frame being written finishes (closing its segment if it was the last);
@@ -472,7 +476,7 @@ class _Loop:
                     stopped = True
                     break
                 if p < start:  # warm-up only: the temporal filter's history before a segment
-                    self.raw(pair)
+                    self.raw(p, pair)
                 else:
                     disp = self.estimate(p, pair)
                     writer.submit(self.write, p, pair, disp)
@@ -490,29 +494,31 @@ class _Loop:
             raise S2VError("no frames decoded (check --start/--frames/--step against the input)")
         return p
 
-    def raw(self, pair: StereoPair) -> Disparity:
-        """The backend's disparity of ``pair``, remembered for the temporal warm-up."""
+    def raw(self, p: int, pair: StereoPair) -> Disparity:
+        """The backend's disparity of ``pair`` (position ``p``), fed to the filters that warm up
+        for the segment starts within ``warmup`` frames after it."""
         t = time.perf_counter()
         disp = self.backend.estimate(pair, self.drange)
-        if self.history is not None:
-            self.history.append((pair, disp))
+        if self.tfilter is not None:
+            n = self.cfg.resume.segment_frames
+            for s in range((p // n + 1) * n, p + self.warmup + 1, n):
+                if s not in self.warmers:
+                    self.warmers[s] = TemporalFilter(self.tfilter.cfg)
+                self.warmers[s](pair, disp)  # its state is what counts, not this frame's output
         self.seconds["disparity"] += time.perf_counter() - t
         return disp
 
     def estimate(self, p: int, pair: StereoPair) -> Disparity | None:
         """Disparity (temporally filtered) of selection position ``p``; ``None`` when every sink
         has it (then it is still estimated when it warms the temporal filter up). At a segment
-        start the filter restarts, warmed up on the frames before it (``history``)."""
+        start the filter restarts, warmed up on the frames before it (``warmers``)."""
         if self.tfilter is not None and p % self.cfg.resume.segment_frames == 0:
-            t0 = time.perf_counter()
-            self.tfilter.reset()  # a segment start: the state depends on the frames before only
-            for hpair, hdisp in self.history or ():
-                self.tfilter(hpair, hdisp)
-            self.seconds["disparity"] += time.perf_counter() - t0
+            # a segment start: the state depends on the frames before it only
+            self.tfilter = self.warmers.pop(p, None) or TemporalFilter(self.tfilter.cfg)
         skip = bool(self.sinks) and all(s.done(p) for s in self.sinks)
         if skip and self.tfilter is None:
             return None
-        disp = self.raw(pair)
+        disp = self.raw(p, pair)
         t1 = time.perf_counter()
         if self.tfilter is not None:
             disp = self.tfilter(pair, disp)

@@ -251,7 +251,9 @@ class VideoReader:
         # (H, W, 3) uint8 or uint16; the frame's matrix and range (full-range sources too)
         arr = frame.reformat(format=self._rgb_format, src_color_range=frame.color_range or None).to_ndarray()
         scale = np.float32(1.0 / (65535.0 if arr.dtype == np.uint16 else 255.0))
-        return arr.astype(np.float32) * scale
+        out = arr.astype(np.float32)
+        out *= scale  # in place: one 1080p SBS float frame (50 MB) less at a time
+        return out
 
     def frames(self, start: int = 0, count: int | None = None, step: int = 1) -> Iterator[VideoFrame]:
         """Yield frames ``start, start + step, ...`` (at most ``count``), decoding every frame.
@@ -503,6 +505,12 @@ def _encoder_available(name: str) -> bool:
     return True
 
 
+# Frames libx264 looks ahead for its rate control (its "medium" preset: 40; "veryfast": 10). The
+# frames it holds dominate the encoder's memory: writing 3840x1080 (a 1080p SBS) the process grew
+# from 193 MiB to 789 MiB with 40, 655 with 20, 411 with 10. On the MaryOculus clip at crf 18, 10
+# gave a 16 % smaller file at 0.5 dB lower PSNR (43.0 -> 42.5 dB): about the same rate-distortion.
+X264_LOOKAHEAD = 10
+
 _UNSPECIFIED = {"color_primaries": 2, "color_trc": 2, "colorspace": 2, "color_range": 0}
 
 
@@ -526,7 +534,8 @@ class VideoWriter:
     ``path``: ``.mp4``/``.m4v``/``.mkv``/``.mov`` (H.264 via libx264, ``mpeg4`` if libx264 is
     missing) or ``.avi`` (``mpeg4``); ``codec`` overrides. ``fps``: output frame rate (frame ``k``
     is shown at ``k / fps`` s). ``width``/``height``: frame size ``write`` expects. ``crf``:
-    libx264 quality (lower is better; ``mpeg4`` uses ``qscale`` 3 instead). ``pix_fmt``: e.g.
+    libx264 quality (lower is better; ``mpeg4`` uses ``qscale`` 3 instead), with ``preset``'s
+    settings but a lookahead of :data:`X264_LOOKAHEAD` frames (memory). ``pix_fmt``: e.g.
     ``yuv420p`` (8-bit) or ``yuv420p10le`` (frames then go through 16-bit RGB).
 
     Odd sizes with a chroma-subsampled ``pix_fmt`` (``yuv420p``...) are padded by repeating the
@@ -632,6 +641,8 @@ class VideoWriter:
         stream.pix_fmt = pix_fmt  # type: ignore[union-attr]
         if name in ("libx264", "libx265"):
             stream.options = {"crf": str(crf), "preset": preset}
+        if name == "libx264":
+            stream.options = {**stream.options, "rc-lookahead": str(X264_LOOKAHEAD)}
         if name == "libx264" and self.stereo in STEREO_MODES:
             # H.264 frame-packing SEI (3 = side by side, 4 = top-bottom): travels in the
             # bitstream, so the mp4 (which has no frame-packing tag of its own) carries it too.

@@ -44,3 +44,40 @@ def test_freed_block_stays_resident_only_when_retained():
 @glibc
 def test_retain_is_idempotent():
     assert retain_freed_memory() and retain_freed_memory()
+
+
+_THREADS_PROBE = """
+import threading
+import numpy as np
+from stereo2view.heap import retain_freed_memory
+assert retain_freed_memory()
+def rss_mib():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2**20
+turns = [threading.Event() for _ in range(5)]
+turns[0].set()
+done = threading.Event()
+def work(i):
+    turns[i].wait()
+    a = np.ones(40 * 2**20, np.uint8)  # this thread's per-frame array, freed before the next one's
+    del a
+    turns[i + 1].set()
+    done.wait()  # alive until all have run, so each keeps the arena it was given
+before = rss_mib()
+threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+for t in threads:
+    t.start()
+turns[4].wait()
+print(rss_mib() - before)
+done.set()
+for t in threads:
+    t.join()
+"""
+
+
+@glibc
+def test_threads_share_the_kept_memory():
+    """Four threads' 40 MiB peaks, one after another: with an arena each the process would keep
+    160 MiB; the capped arenas keep at most two of them."""
+    out = subprocess.run([sys.executable, "-c", _THREADS_PROBE], capture_output=True, text=True, check=True)
+    assert 30 < float(out.stdout) <= 90

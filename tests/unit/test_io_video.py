@@ -12,7 +12,7 @@ import pytest
 
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io.layouts import Layout, detect_layout, pack_pair, split_packed
-from stereo2view.io.video import VideoReader, VideoWriter
+from stereo2view.io.video import X264_LOOKAHEAD, VideoReader, VideoWriter
 from stereo2view.synthetic import stereo_frame_pair, write_test_video
 
 N, H, W = 12, 48, 64
@@ -128,6 +128,17 @@ def test_odd_size_is_padded(tmp_path):
     assert (w.out_width, w.out_height) == (64, 48)
     r = VideoReader(out)
     assert (r.width, r.height) == (64, 48)
+
+
+def test_x264_keeps_its_preset_but_a_short_lookahead(tmp_path):
+    """The encoder's settings travel in the stream (x264's options SEI): medium's, lookahead 20."""
+    out = tmp_path / "la.mp4"
+    with VideoWriter(out, 24, W, H) as w:
+        for i in range(3):
+            w.write(np.full((H, W, 3), 0.2 * i, np.float32))
+    sei = out.read_bytes()
+    assert f"rc_lookahead={X264_LOOKAHEAD} ".encode() in sei
+    assert b"subme=7 " in sei and b"ref=3 " in sei  # the rest is medium's
 
 
 def test_interrupted_write_leaves_no_file_and_keeps_existing(tmp_path):
