@@ -13,7 +13,7 @@ It also caps glibc's arenas at ``_ARENAS`` (``M_ARENA_MAX``): by default every t
 allocates (decode, writer, the propagation's second view) gets an arena of its own, and with
 freed blocks kept each arena holds its own peak, so the process keeps the sum of the threads'
 peaks instead of the peak of their sum. The per-frame arrays are large and few, so the shared
-arenas' locks cost nothing measurable; the 1080p pipeline's peak fell from 3.15 to 2.73 GiB
+arenas' locks cost nothing measurable; the 1080p pipeline's peak fell from 3,155 to 2,732 MiB
 (learned, 20 frames, ``benchmarks/speed_pipeline.py``), at the same speed.
 
 It changes the process, so the CLI calls it (its process is its own); a library user may.

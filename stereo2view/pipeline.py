@@ -514,7 +514,8 @@ class _Loop:
         start the filter restarts, warmed up on the frames before it (``warmers``)."""
         if self.tfilter is not None and p % self.cfg.resume.segment_frames == 0:
             # a segment start: the state depends on the frames before it only
-            self.tfilter = self.warmers.pop(p, None) or TemporalFilter(self.tfilter.cfg)
+            warmed = self.warmers.pop(p, None)
+            self.tfilter = warmed if warmed is not None else TemporalFilter(self.tfilter.cfg)
         skip = bool(self.sinks) and all(s.done(p) for s in self.sinks)
         if skip and self.tfilter is None:
             return None

@@ -74,7 +74,8 @@ def test_convex_upsampling_inference_path_matches_the_autograd_one():
     assert slow.requires_grad
     assert torch.allclose(fast, slow.detach(), atol=1e-5)
     # each child is a convex combination of its 3x3 parents: never outside their range
-    assert float(fast.min()) >= float(x.min()) - 1e-5 and float(fast.max()) <= float(x.max()) + 1e-5
+    lo, hi = float(x.detach().min()), float(x.detach().max())
+    assert float(fast.min()) >= lo - 1e-5 and float(fast.max()) <= hi + 1e-5
 
 
 def _perturb(net: torch.nn.Module, batch_norm: bool = False) -> None:
