@@ -384,7 +384,6 @@ def run(
         loop = _Loop(cfg, backend, drange, positions, tfilter, sinks, seconds, plan.render_size)
         loop.threads = threads
         loop.convergence = convergence * (plan.render_size[0] / info.eye_width if plan.render_size else 1.0)
-        loop.warmup = warmup_frames(cfg)
         shown = (first, None if end is None else end - first) if shared else (0, total)
         if segments is not None and kept == end:  # the block is there already (a retried Ray task)
             log.info("segments %d-%d are complete already", segments[0], segments[1] - 1)
@@ -430,7 +429,7 @@ class _Loop:
         # of the ``warmup`` frames before it (those this run sees), keyed by the segment's first
         # position. One filter state instead of the frames and maps themselves (8 1080p pairs
         # with their disparities held 0.8 GB).
-        self.warmup = 0
+        self.warmup = warmup_frames(cfg)
         self.warmers: dict[int, TemporalFilter] = {}
 
     def run(

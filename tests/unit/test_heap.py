@@ -14,20 +14,26 @@ glibc = pytest.mark.skipif(
     platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc's malloc only"
 )
 
-_PROBE = """
+_RSS_MIB = """
+def rss_mib():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2**20
+"""
+
+_PROBE = (
+    _RSS_MIB
+    + """
 import sys
 import numpy as np
 if sys.argv[1] == "keep":
     from stereo2view.heap import retain_freed_memory
     assert retain_freed_memory()
-def rss_mib():
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * 4096 / 2**20
 before = rss_mib()
 a = np.ones(200 * 2**20, np.uint8)  # 200 MiB, above any mmap threshold
 del a
 print(rss_mib() - before)
 """
+)
 
 
 def _kept_after_free(mode: str) -> float:
@@ -46,14 +52,13 @@ def test_retain_is_idempotent():
     assert retain_freed_memory() and retain_freed_memory()
 
 
-_THREADS_PROBE = """
+_THREADS_PROBE = (
+    _RSS_MIB
+    + """
 import threading
 import numpy as np
 from stereo2view.heap import retain_freed_memory
 assert retain_freed_memory()
-def rss_mib():
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * 4096 / 2**20
 turns = [threading.Event() for _ in range(5)]
 turns[0].set()
 done = threading.Event()
@@ -73,6 +78,7 @@ done.set()
 for t in threads:
     t.join()
 """
+)
 
 
 @glibc

@@ -131,7 +131,8 @@ def test_odd_size_is_padded(tmp_path):
 
 
 def test_x264_keeps_its_preset_but_a_short_lookahead(tmp_path):
-    """The encoder's settings travel in the stream (x264's options SEI): medium's, lookahead 20."""
+    """The encoder's settings travel in the stream (x264's options SEI): medium's, but the
+    lookahead of ``X264_LOOKAHEAD`` frames."""
     out = tmp_path / "la.mp4"
     with VideoWriter(out, 24, W, H) as w:
         for i in range(3):

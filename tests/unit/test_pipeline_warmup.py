@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from stereo2view.config import build_config
-from stereo2view.pipeline import _Loop, warmup_frames
+from stereo2view.pipeline import _Loop
 from stereo2view.temporal import TemporalFilter
 from stereo2view.types import Disparity, DisparityRange, StereoPair
 
@@ -33,9 +33,7 @@ def _pairs() -> list[StereoPair]:
 
 def _loop(segment_frames: int) -> _Loop:
     cfg = build_config(["in.mp4"], {"segment_frames": segment_frames, "temporal": "on"})
-    loop = _Loop(cfg, _NoisyBackend(), RANGE, [], TemporalFilter(cfg.temporal), [], {"disparity": 0.0}, None)
-    loop.warmup = warmup_frames(cfg)
-    return loop
+    return _Loop(cfg, _NoisyBackend(), RANGE, [], TemporalFilter(cfg.temporal), [], {"disparity": 0.0}, None)
 
 
 def test_segment_start_state_equals_a_resumed_run():
