@@ -13,9 +13,9 @@ It also caps glibc's arenas at ``_ARENAS`` (``M_ARENA_MAX``): by default every t
 allocates (decode, writer, the propagation's second view) gets an arena of its own, and with
 freed blocks kept each arena holds its own peak, so the process keeps the sum of the threads'
 peaks instead of the peak of their sum. The per-frame arrays are large and few, so the shared
-arenas' locks cost nothing measurable; the 1080p pipeline's peak fell from 3,155 to 2,732 MiB
-(learned, 20 frames, ``benchmarks/speed_pipeline.py``), at the same speed.
-
+arena's lock costs nothing measurable. The 1080p pipeline's peak (learned, 40 frames,
+``benchmarks/speed_pipeline.py``) was 3,155 MiB with an arena per thread (20 frames), 2,201 with
+two and 2,111 with one, at the same speed (2.99 and 2.94 s a frame).
 It changes the process, so the CLI calls it (its process is its own); a library user may.
 """
 
@@ -33,7 +33,7 @@ __all__ = ["retain_freed_memory"]
 _M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h)
 _M_MMAP_MAX = -4
 _M_ARENA_MAX = -8
-_ARENAS = 2
+_ARENAS = 1
 _TRIM_THRESHOLD = 2**31 - 1  # bytes (mallopt takes an int): the top of the heap is kept
 
 _done = False

@@ -464,7 +464,7 @@ class _Loop:
             self.seconds["decode"] += s
 
         submitted, stopped = 0, False
-        # One frame queued on each side: the disparity is the slow stage, so deeper queues only
+        # One frame ahead on each side: the disparity is the slow stage, so deeper queues only
         # hold frames (a 1080p pair with its maps is about 100 MB).
         with prefetch(pairs, 1, timed_decode) as queued, OrderedWorker(1) as writer:
             for pair in queued:

@@ -7,10 +7,11 @@ frame order) runs on the caller's thread::
     decode thread --pairs--> caller: disparity, temporal filter --frames--> writer: views, sinks
 
 Order is kept (one thread per stage, FIFO queues); memory stays flat (at most ``depth`` frames
-wait in each queue). An exception in a thread is re-raised in the caller at its next call
-(:func:`prefetch` on ``next``, :meth:`OrderedWorker.submit` / ``close``); leaving either context
-early (an error, a stop request) stops its thread without running what was still queued. The
-heavy stage work releases the GIL (OpenCV, the numba kernels, PyAV's codecs).
+wait in each queue; ahead of the caller, the one being decoded counts). An exception in a thread
+is re-raised in the caller at its next call (:func:`prefetch` on ``next``,
+:meth:`OrderedWorker.submit` / ``close``); leaving either context early (an error, a stop
+request) stops its thread without running what was still queued. The heavy stage work releases
+the GIL (OpenCV, the numba kernels, PyAV's codecs).
 """
 
 from __future__ import annotations
@@ -34,38 +35,36 @@ class _Failure:
         self.exc = exc
 
 
-def _put(q: queue.Queue, item: Any, cancel: threading.Event) -> bool:
-    """Put ``item`` unless ``cancel`` is set first; returns whether it was queued."""
-    while not cancel.is_set():
-        try:
-            q.put(item, timeout=_POLL_S)
-            return True
-        except queue.Full:
-            continue
-    return False
-
-
 @contextlib.contextmanager
 def prefetch(
     items: Iterator[T], depth: int = 2, timed: Callable[[float], None] | None = None
 ) -> Iterator[Iterator[T]]:
     """``items`` consumed by a thread up to ``depth`` ahead; yields an iterator over them, in
-    order. ``timed(seconds)`` gets the time of each ``next(items)`` (the decode time, measured
-    in the thread that decodes). Exceptions of ``items`` are raised by the yielded iterator."""
-    q: queue.Queue = queue.Queue(maxsize=depth)
+    order. At most ``depth`` items exist ahead of the consumer, the one being made included: the
+    thread takes the next item only when a slot is free (a decoded 1080p pair is 47 MiB, so none
+    waits blocked beside a full queue). ``timed(seconds)`` gets the time of each ``next(items)``
+    (the decode time, measured in the thread that decodes). Exceptions of ``items`` are raised by
+    the yielded iterator."""
+    if depth < 1:
+        raise ValueError(f"depth must be >= 1, got {depth}")
+    q: queue.Queue = queue.Queue()  # bounded by the slots
+    slots = threading.Semaphore(depth)
     cancel = threading.Event()
 
     def produce() -> None:
         try:
             while not cancel.is_set():
+                if not slots.acquire(timeout=_POLL_S):
+                    continue
                 t0 = time.perf_counter()
                 item = next(items, _END)
                 if timed is not None:
                     timed(time.perf_counter() - t0)
-                if not _put(q, item, cancel) or item is _END:
+                q.put(item)
+                if item is _END:
                     return
         except BaseException as e:  # re-raised in the consumer
-            _put(q, _Failure(e), cancel)
+            q.put(_Failure(e))
 
     thread = threading.Thread(target=produce, name="s2v-decode", daemon=True)
     thread.start()
@@ -73,6 +72,7 @@ def prefetch(
     def consume() -> Iterator[T]:
         while True:
             item = q.get()
+            slots.release()
             if item is _END:
                 return
             if isinstance(item, _Failure):

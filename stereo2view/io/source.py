@@ -28,7 +28,7 @@ import numpy as np
 from stereo2view.errors import InputError
 from stereo2view.io.frames import JPS_SUFFIX, FrameSet, find_frames, is_grey, is_image_path, read_image
 from stereo2view.io.layouts import Layout, detect_layout_source, layout_from_tags, split_packed
-from stereo2view.io.video import VideoReader, is_video_path
+from stereo2view.io.video import VideoReader, is_video_path, to_float_rgb
 from stereo2view.types import StereoPair
 
 log = logging.getLogger(__name__)
@@ -180,10 +180,14 @@ def _resolve_layout(
 
 
 def _split(img: np.ndarray, layout: Layout, swap: bool, where: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous float32 eyes of a packed frame; an integer frame (as decoded) is split first
+    and each eye converted (:func:`to_float_rgb`), so no float copy of the whole frame is made."""
     try:
         left, right = split_packed(img, layout, swap)
     except InputError as e:
         raise InputError(f"{where.name}: {e}") from None
+    if img.dtype.kind == "u":
+        return to_float_rgb(left), to_float_rgb(right)
     return np.ascontiguousarray(left), np.ascontiguousarray(right)
 
 
@@ -318,7 +322,7 @@ def _open_video(
     )
 
     def iterate() -> Iterator[StereoPair]:
-        for fr in reader.frames(start, frames, step):
+        for fr in reader.frames(start, frames, step, as_float=False):
             left, right = _split(fr.image, lay, swap, path)
             yield StereoPair(
                 left, right, index=fr.index, dtype=reader.dtype, time=fr.time, repeated=fr.repeated

@@ -50,7 +50,7 @@ from stereo2view.io.mux import STEREO_MODES, AudioCopier, ffmpeg_message, muxer_
 
 log = logging.getLogger(__name__)
 
-__all__ = ["VideoReader", "VideoWriter", "VideoFrame", "VIDEO_EXTENSIONS", "is_video_path"]
+__all__ = ["VideoReader", "VideoWriter", "VideoFrame", "VIDEO_EXTENSIONS", "is_video_path", "to_float_rgb"]
 
 VIDEO_EXTENSIONS = frozenset(
     {
@@ -95,7 +95,8 @@ def is_video_path(path: str | os.PathLike[str]) -> bool:
 
 
 class VideoFrame(NamedTuple):
-    """One decoded frame: ``image`` ``(H, W, 3)`` float32 RGB, source ``index``, ``time`` in s;
+    """One decoded frame: ``image`` ``(H, W, 3)`` float32 RGB in [0, 1] (the decoder's uint8 or
+    uint16 RGB with ``frames(as_float=False)``: :func:`to_float_rgb`), source ``index``, ``time`` in s;
     ``repeated``: frame ``index`` was bad and ``image`` is the previous good frame's
     (``on_bad_frame="repeat"``)."""
 
@@ -108,6 +109,17 @@ class VideoFrame(NamedTuple):
 # Looking for the first frame gives up after this many packets once one has failed to decode (a
 # file whose stream does not decode at all), instead of reading all of it.
 _FIRST_FRAME_TRIES = 250
+
+
+def to_float_rgb(arr: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` uint8 or uint16 RGB (a strided view too) -> a contiguous float32 copy in
+    [0, 1], converted in one pass."""
+    if arr.dtype not in (np.uint8, np.uint16):
+        raise TypeError(f"expected uint8 or uint16 RGB, got {arr.dtype}")
+    scale = np.float32(1.0 / (65535.0 if arr.dtype == np.uint16 else 255.0))
+    out = np.empty(arr.shape, np.float32)
+    np.multiply(arr, scale, out=out)
+    return out
 
 
 def _open_input(path: Path) -> av.container.InputContainer:
@@ -247,16 +259,18 @@ class VideoReader:
             raise InputError(f"cannot decode video {self.path}: {error}")
         raise InputError(f"{self.path}: no decodable video frames")
 
-    def _to_rgb(self, frame: av.VideoFrame) -> np.ndarray:
+    def _to_rgb(self, frame: av.VideoFrame, as_float: bool) -> np.ndarray:
         # (H, W, 3) uint8 or uint16; the frame's matrix and range (full-range sources too)
         arr = frame.reformat(format=self._rgb_format, src_color_range=frame.color_range or None).to_ndarray()
-        scale = np.float32(1.0 / (65535.0 if arr.dtype == np.uint16 else 255.0))
-        out = arr.astype(np.float32)
-        out *= scale  # in place: one 1080p SBS float frame (50 MB) less at a time
-        return out
+        return to_float_rgb(arr) if as_float else arr
 
-    def frames(self, start: int = 0, count: int | None = None, step: int = 1) -> Iterator[VideoFrame]:
+    def frames(
+        self, start: int = 0, count: int | None = None, step: int = 1, as_float: bool = True
+    ) -> Iterator[VideoFrame]:
         """Yield frames ``start, start + step, ...`` (at most ``count``), decoding every frame.
+        ``as_float=False``: the images as decoded, uint8 or uint16 RGB (a packed stereo frame is
+        split first and each eye converted with :func:`to_float_rgb`: no float copy of the whole
+        frame).
 
         A span past the end yields fewer frames (or none): check against ``frame_count``, which is
         approximate unless ``frame_count_exact``. No frame is dropped silently: a bad frame in the
@@ -277,14 +291,14 @@ class VideoReader:
             decoding = _Pass(
                 container, stream, self.fps, self.frame_count if self.frame_count_exact else None
             )
-            yield from itertools.islice(self._selected(decoding, start, step), count)
+            yield from itertools.islice(self._selected(decoding, start, step, as_float), count)
         except (av.error.FFmpegError, OSError) as e:
             after = decoding.index if decoding is not None else -1
             raise InputError(f"{self.path}: decoding failed after frame {after}: {ffmpeg_message(e)}") from e
         finally:
             container.close()
 
-    def _selected(self, decoding: _Pass, start: int, step: int) -> Iterator[VideoFrame]:
+    def _selected(self, decoding: _Pass, start: int, step: int, as_float: bool) -> Iterator[VideoFrame]:
         """The frames of the span ``start, start + step, ...`` of one decoding pass, with the
         ``on_bad_frame`` policy applied to its bad frames and a truncated tail."""
 
@@ -298,31 +312,31 @@ class VideoReader:
                 good = (slot.frame, slot.index)
                 for w in waiting:
                     log.warning("%s; using frame %d, the first good one", self._bad(w), slot.index)
-                    yield VideoFrame(self._to_rgb(slot.frame), w.index, w.time, True)
+                    yield VideoFrame(self._to_rgb(slot.frame, as_float), w.index, w.time, True)
                 waiting.clear()
             if not wanted(slot.index):
                 if slot.problem:
                     log.debug("%s (not selected)", self._bad(slot))
                 continue
             if slot.frame is not None:
-                yield VideoFrame(self._to_rgb(slot.frame), slot.index, slot.time)
+                yield VideoFrame(self._to_rgb(slot.frame, as_float), slot.index, slot.time)
             elif self.on_bad_frame == "stop":
                 raise InputError(f"{self._bad(slot)}; --on-bad-frame repeat to repeat the previous frame")
             elif good is None:
                 waiting.append(slot)
             else:
                 log.warning("%s; repeating frame %d", self._bad(slot), good[1])
-                yield VideoFrame(self._to_rgb(good[0]), slot.index, slot.time, True)
+                yield VideoFrame(self._to_rgb(good[0], as_float), slot.index, slot.time, True)
         if good is None:
             raise InputError(f"{self.path}: no decodable video frames")
         if decoding.read_error and decoding.announced is None:
             raise InputError(
                 f"{self.path}: decoding failed after frame {decoding.index}: {decoding.read_error}"
             )
-        yield from self._tail(decoding, good, start, step)
+        yield from self._tail(decoding, good, start, step, as_float)
 
     def _tail(
-        self, decoding: _Pass, good: tuple[av.VideoFrame, int], start: int, step: int
+        self, decoding: _Pass, good: tuple[av.VideoFrame, int], start: int, step: int, as_float: bool
     ) -> Iterator[VideoFrame]:
         """The frames of the span that the container announces and the stream never reached
         (truncation): an error, or ``good`` repeated in their place."""
@@ -342,7 +356,7 @@ class VideoReader:
             raise InputError(f"{text}; --on-bad-frame repeat to repeat frame {good[1]} in their place")
         log.warning("%s; repeating frame %d in their place", text, good[1])
         for i in selected:
-            yield VideoFrame(self._to_rgb(good[0]), i, decoding.tail_time(i - first), True)
+            yield VideoFrame(self._to_rgb(good[0], as_float), i, decoding.tail_time(i - first), True)
 
     def _bad(self, slot: _Slot) -> str:
         """``clip.mp4: frame 15 (t=0.625 s) is corrupt (...)``."""
@@ -507,9 +521,11 @@ def _encoder_available(name: str) -> bool:
 
 # Frames libx264 looks ahead for its rate control (its "medium" preset: 40; "veryfast": 10). The
 # frames it holds dominate the encoder's memory: writing 3840x1080 (a 1080p SBS) the process grew
-# from 193 MiB to 789 MiB with 40, 655 with 20, 411 with 10. On the MaryOculus clip at crf 18, 10
-# gave a 16 % smaller file at 0.5 dB lower PSNR (43.0 -> 42.5 dB): about the same rate-distortion.
-X264_LOOKAHEAD = 10
+# from 193 MiB to 789 MiB with 40, 655 with 20, 411 with 10; the 1080p learned pipeline's peak
+# fell by 85 MiB from 10 to 5. On the MaryOculus clip at crf 18 (2048x1024, 60 frames), each step
+# gave a smaller file at a slightly lower PSNR, about the same rate-distortion: 40 -> 10, 16 %
+# smaller at 43.0 -> 42.5 dB; 10 -> 5, 546 -> 467 KB (14 %) at 42.49 -> 42.17 dB, 17 % faster.
+X264_LOOKAHEAD = 5
 
 _UNSPECIFIED = {"color_primaries": 2, "color_trc": 2, "colorspace": 2, "color_range": 0}
 

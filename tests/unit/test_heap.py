@@ -84,6 +84,6 @@ for t in threads:
 @glibc
 def test_threads_share_the_kept_memory():
     """Four threads' 40 MiB peaks, one after another: with an arena each the process would keep
-    160 MiB; the capped arenas keep at most two of them."""
+    160 MiB; the one shared arena keeps one of them."""
     out = subprocess.run([sys.executable, "-c", _THREADS_PROBE], capture_output=True, text=True, check=True)
-    assert 30 < float(out.stdout) <= 90
+    assert 30 < float(out.stdout) <= 55

@@ -12,7 +12,8 @@ import pytest
 
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io.layouts import Layout, detect_layout, pack_pair, split_packed
-from stereo2view.io.video import X264_LOOKAHEAD, VideoReader, VideoWriter
+from stereo2view.io.source import open_stereo_source
+from stereo2view.io.video import X264_LOOKAHEAD, VideoReader, VideoWriter, to_float_rgb
 from stereo2view.synthetic import stereo_frame_pair, write_test_video
 
 N, H, W = 12, 48, 64
@@ -58,6 +59,29 @@ def test_reader_frames_and_selection(sbs_mp4):
     assert list(r.frames(start=50)) == []
     with pytest.raises(InputError):
         list(r.frames(step=0))
+
+
+def test_integer_frames_and_the_eyes_of_a_packed_video(sbs_mp4):
+    """``as_float=False`` gives the decoded uint8 RGB; the stereo source splits it before the
+    float conversion, and its eyes equal the split float frames, contiguous."""
+    r = VideoReader(sbs_mp4)
+    raw = [f.image for f in r.frames(count=3, as_float=False)]
+    floats = [f.image for f in r.frames(count=3)]
+    assert raw[0].dtype == np.uint8 and raw[0].shape == (H, 2 * W, 3)
+    for a, b in zip(raw, floats, strict=True):
+        np.testing.assert_array_equal(a.astype(np.float32) * np.float32(1 / 255), b)
+    with open_stereo_source([str(sbs_mp4)], layout="sbs", frames=3) as src:
+        pairs = list(src)
+    for p, f in zip(pairs, floats, strict=True):
+        left, right = split_packed(f, Layout.SBS)
+        assert p.left.flags.c_contiguous and p.right.flags.c_contiguous
+        assert p.left.dtype == np.float32
+        np.testing.assert_array_equal(p.left, left)
+        np.testing.assert_array_equal(p.right, right)
+    wide = np.array([[[0, 65535, 32768]]], np.uint16)
+    np.testing.assert_allclose(to_float_rgb(wide), [[[0.0, 1.0, 32768 / 65535]]], rtol=1e-6)
+    with pytest.raises(TypeError):
+        to_float_rgb(np.zeros((1, 1, 3), np.float32))
 
 
 def test_reader_errors(tmp_path):

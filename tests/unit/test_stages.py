@@ -28,8 +28,27 @@ def test_prefetch_reads_ahead_at_most_depth_items():
     with prefetch(gen(), 2) as items:
         assert next(items) == 0
         time.sleep(0.3)
-        assert len(taken) <= 4  # one consumed, two queued, one waiting to be queued
-    assert len(taken) <= 5  # leaving early stopped the thread
+        assert len(taken) == 3  # one consumed, two ahead (none waits beside a full queue)
+    assert len(taken) <= 4  # leaving early stopped the thread
+
+
+def test_prefetch_of_depth_one_decodes_the_next_item_only_when_one_is_taken():
+    taken = []
+
+    def gen():
+        for i in range(10):
+            taken.append(i)
+            yield i
+
+    with prefetch(gen(), 1) as items:
+        time.sleep(0.2)
+        assert taken == [0]
+        assert next(items) == 0
+        time.sleep(0.2)
+        assert taken == [0, 1]
+        assert list(items) == list(range(1, 10))
+    with pytest.raises(ValueError, match="depth"), prefetch(gen(), 0):
+        pass
 
 
 def test_prefetch_raises_the_producers_error_in_the_consumer():
