@@ -365,20 +365,26 @@ class LearnedBackend:
                 run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
             )
             res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
+            if len(strips) == 1:  # the whole frame: its maps as they are, no blend buffers
+                break
             wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
             for k, v in res.items():
                 if k not in acc:
                     acc[k] = np.zeros((h, w), np.float32)
                 acc[k][y0:y1] += wy * v.astype(np.float32)
             weight[y0:y1] += wy
-        out = {k: v / weight for k, v in acc.items()}
+        out: dict[str, np.ndarray] = (
+            {k: v.astype(np.float32, copy=False) for k, v in res.items()}
+            if len(strips) == 1
+            else {k: v / weight for k, v in acc.items()}
+        )
         lo, hi = drange.dmin, drange.dmax
         return Disparity(
-            left=np.clip(out["d_left"], lo, hi).astype(np.float32),
-            right=np.clip(out["d_right"], lo, hi).astype(np.float32),
-            confidence=out["r_left"].astype(np.float32),
+            left=np.clip(out["d_left"], lo, hi).astype(np.float32, copy=False),
+            right=np.clip(out["d_right"], lo, hi).astype(np.float32, copy=False),
+            confidence=out["r_left"].astype(np.float32, copy=False),
             valid=out["valid_left"] > 0.5,
-            confidence_right=out["r_right"].astype(np.float32),
+            confidence_right=out["r_right"].astype(np.float32, copy=False),
             valid_right=out["valid_right"] > 0.5,
             range=drange,
             backend=self.name,
