@@ -13,9 +13,11 @@ It also caps glibc's arenas at ``_ARENAS`` (``M_ARENA_MAX``): by default every t
 allocates (decode, writer, the propagation's second view) gets an arena of its own, and with
 freed blocks kept each arena holds its own peak, so the process keeps the sum of the threads'
 peaks instead of the peak of their sum. The per-frame arrays are large and few, so the shared
-arena's lock costs nothing measurable. The 1080p pipeline's peak (learned, 40 frames,
-``benchmarks/speed_pipeline.py``) was 3,155 MiB with an arena per thread (20 frames), 2,201 with
-two and 2,111 with one, at the same speed (2.99 and 2.94 s a frame).
+arena's lock costs nothing measurable. The 1080p learned pipeline's peak
+(``benchmarks/speed_pipeline.py``): 3,155 MiB over 20 frames with an arena per thread, 2,732
+with two; over 40 frames, 2,201 with two and 2,111 with one, at the same speed (2.99 and 2.94 s
+a frame).
+
 It changes the process, so the CLI calls it (its process is its own); a library user may.
 """
 

@@ -367,7 +367,7 @@ class LearnedBackend:
             res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
             if len(strips) == 1:  # the whole frame: its maps as they are, no blend buffers
                 break
-            wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2) if len(strips) > 1 else 0)[:, None]
+            wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2))[:, None]
             for k, v in res.items():
                 if k not in acc:
                     acc[k] = np.zeros((h, w), np.float32)
