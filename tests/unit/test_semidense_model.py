@@ -155,7 +155,7 @@ def test_reliability_ignores_candidates_far_from_the_peak():
     # Training: the same reliability, finite gradients, a log-probability over every candidate.
     wide.requires_grad_(True)
     t = regress(wide, kmin=-42, keep_log_prob=True)
-    assert math.isclose(float(t.reliability), float(a.reliability), rel_tol=1e-6)
+    assert math.isclose(float(t.reliability.detach()), float(a.reliability), rel_tol=1e-6)
     assert t.log_prob is not None and t.log_prob.shape == wide.shape
     (t.reliability.sum() + t.disp.sum()).backward()
     assert wide.grad is not None and torch.isfinite(wide.grad).all()
