@@ -323,6 +323,44 @@ class LearnedBackend:
         up["search"] = torch.tensor(search)
         return {"d_left": d_l, "d_right": d_r, **up}
 
+    def _strip(
+        self, pair: StereoPair, y0: int, y1: int, drange: DisparityRange, margins: tuple[int, int]
+    ) -> dict[str, np.ndarray]:
+        """Final input-scale maps of rows ``[y0, y1)``: network, propagation, occlusion fill,
+        median and confidence (the numpy arrays ``estimate`` blends)."""
+        run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
+        if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
+            g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
+            d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
+            seeds = None
+            if "seed_left" in run:
+                seeds = (run["seed_left"].cpu().numpy(), run["seed_right"].cpu().numpy())
+            search = run.get("search") if self.block_matching else None
+            d_l, d_r = propagate_views(
+                g_l,
+                g_r,
+                d_l,
+                d_r,
+                *self.propagation,
+                margins=margins,
+                seeds=seeds,
+                match_range=None if search is None else (float(search[0]), float(search[1])),
+            )
+            run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
+        if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
+            run["d_left"], run["d_right"] = fill_inconsistent(
+                run["d_left"], run["d_right"], self.lr_tol, *self.speckles, margins=margins
+            )
+        if self.final_median > 1:  # local: the strips' shared rows cover it
+            run["d_left"], run["d_right"] = (
+                median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
+            )
+        # The confidence describes the final maps: r times their left-right agreement.
+        run["r_left"], run["r_right"] = confidence_from_lr_torch(
+            run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
+        )
+        return {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
+
     def estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity:
         drange.check_fits(pair.width)
         h, w = pair.height, pair.width
@@ -330,54 +368,23 @@ class LearnedBackend:
         strips = row_strips(h, rows, self.overlap)
         # Flat margins of the whole frame (not per strip): matches there count as outside the view.
         margins = (flat_margin(pair.left, "right"), flat_margin(pair.right, "left"))
-        acc: dict[str, np.ndarray] = {}
-        weight = np.zeros((h, 1), np.float32)
-        for y0, y1 in strips:
-            run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
-            if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
-                g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
-                d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
-                seeds = None
-                if "seed_left" in run:
-                    seeds = (run["seed_left"].cpu().numpy(), run["seed_right"].cpu().numpy())
-                search = run.get("search") if self.block_matching else None
-                d_l, d_r = propagate_views(
-                    g_l,
-                    g_r,
-                    d_l,
-                    d_r,
-                    *self.propagation,
-                    margins=margins,
-                    seeds=seeds,
-                    match_range=None if search is None else (float(search[0]), float(search[1])),
-                )
-                run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
-            if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
-                run["d_left"], run["d_right"] = fill_inconsistent(
-                    run["d_left"], run["d_right"], self.lr_tol, *self.speckles, margins=margins
-                )
-            if self.final_median > 1:  # local: the strips' shared rows cover it
-                run["d_left"], run["d_right"] = (
-                    median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
-                )
-            # The confidence describes the final maps: r times their left-right agreement.
-            run["r_left"], run["r_right"] = confidence_from_lr_torch(
-                run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
-            )
-            res = {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
-            if len(strips) == 1:  # the whole frame: its maps as they are, no blend buffers
-                break
-            wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2))[:, None]
-            for k, v in res.items():
-                if k not in acc:
-                    acc[k] = np.zeros((h, w), np.float32)
-                acc[k][y0:y1] += wy * v.astype(np.float32)
-            weight[y0:y1] += wy
-        out: dict[str, np.ndarray] = (
-            {k: v.astype(np.float32, copy=False) for k, v in res.items()}
-            if len(strips) == 1
-            else {k: v / weight for k, v in acc.items()}
-        )
+        out: dict[str, np.ndarray]
+        if len(strips) == 1:  # the whole frame: its maps as they are, no blend buffers
+            out = {
+                k: v.astype(np.float32, copy=False)
+                for k, v in self._strip(pair, 0, h, drange, margins).items()
+            }
+        else:
+            acc: dict[str, np.ndarray] = {}
+            weight = np.zeros((h, 1), np.float32)
+            for y0, y1 in strips:
+                wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2))[:, None]
+                for k, v in self._strip(pair, y0, y1, drange, margins).items():
+                    if k not in acc:
+                        acc[k] = np.zeros((h, w), np.float32)
+                    acc[k][y0:y1] += wy * v.astype(np.float32)
+                weight[y0:y1] += wy
+            out = {k: v / weight for k, v in acc.items()}
         lo, hi = drange.dmin, drange.dmax
         return Disparity(
             left=np.clip(out["d_left"], lo, hi).astype(np.float32, copy=False),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterator
 
 import pytest
 
@@ -17,15 +18,16 @@ def test_prefetch_keeps_order_and_times_each_item():
     assert len(times) == 21  # 20 items and the end
 
 
+def _recorded(n: int, taken: list[int]) -> Iterator[int]:
+    """``0 .. n - 1``, each appended to ``taken`` when it is made."""
+    for i in range(n):
+        taken.append(i)
+        yield i
+
+
 def test_prefetch_reads_ahead_at_most_depth_items():
-    taken = []
-
-    def gen():
-        for i in range(100):
-            taken.append(i)
-            yield i
-
-    with prefetch(gen(), 2) as items:
+    taken: list[int] = []
+    with prefetch(_recorded(100, taken), 2) as items:
         assert next(items) == 0
         time.sleep(0.3)
         assert len(taken) == 3  # one consumed, two ahead (none waits beside a full queue)
@@ -33,21 +35,15 @@ def test_prefetch_reads_ahead_at_most_depth_items():
 
 
 def test_prefetch_of_depth_one_decodes_the_next_item_only_when_one_is_taken():
-    taken = []
-
-    def gen():
-        for i in range(10):
-            taken.append(i)
-            yield i
-
-    with prefetch(gen(), 1) as items:
+    taken: list[int] = []
+    with prefetch(_recorded(10, taken), 1) as items:
         time.sleep(0.2)
         assert taken == [0]
         assert next(items) == 0
         time.sleep(0.2)
         assert taken == [0, 1]
         assert list(items) == list(range(1, 10))
-    with pytest.raises(ValueError, match="depth"), prefetch(gen(), 0):
+    with pytest.raises(ValueError, match="depth"), prefetch(_recorded(1, []), 0):
         pass
 
 
