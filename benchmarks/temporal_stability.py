@@ -7,7 +7,10 @@ measured at the same scene point, i.e. frame ``t - 1`` resampled at ``x + pan``)
 frames of a real SBS clip (default ../shared/data/dev/sbs3d/MaryOculus.mp4, downscaled).
 For each backend and filter setting it prints flicker (mean |d_t - d_{t-1}| px at static pixels,
 see :mod:`stereo2view.evaluation.temporal`), EPE / bad-2 against GT (generated clip), and the
-flicker of the synthesized middle view (grey levels in [0, 1] x 255) at the same pixels.
+flicker of the synthesized middle view (grey levels in [0, 1] x 255) at the same pixels. With the
+filter on, a backend that takes a prior (the learned ones) estimates each frame with the previous
+one's maps (:class:`stereo2view.temporal_prior.PriorChain`, as the pipeline does); ``on-noprior``
+without.
 
     python benchmarks/temporal_stability.py [--video PATH] [--frames 24] [--scale 0.25] [--pan 1.5]
         [--backends sgbm] [--no-real] > out.json
@@ -36,6 +39,7 @@ from stereo2view.io.source import open_stereo_source
 from stereo2view.synthesis.views import synthesize_views
 from stereo2view.synthetic import moving_layers_sequence
 from stereo2view.temporal import TemporalFilter
+from stereo2view.temporal_prior import PriorChain
 from stereo2view.types import DisparityRange, StereoPair
 
 DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared/data/dev/sbs3d/MaryOculus.mp4"
@@ -43,7 +47,8 @@ SETTINGS = {
     "off": None,
     "on-noflow": TemporalConfig(mode="on", flow=False),  # the filter before motion compensation
     "on+flow-always": TemporalConfig(mode="on", flow=True, flow_select=0.0),  # flow, no selection
-    "on": TemporalConfig(mode="on"),  # the default: flow with per-pixel selection
+    "on-noprior": TemporalConfig(mode="on", prior=False),  # learned: no previous-frame candidate
+    "on": TemporalConfig(mode="on"),  # the default: flow with per-pixel selection (and the prior)
 }
 
 
@@ -68,10 +73,16 @@ def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
         for p in pairs:
             raw.append(backend.estimate(p, drange))
         est_s = (time.perf_counter() - t0) / len(pairs)
+        chained = (
+            chained_estimates(backend, pairs, drange) if getattr(backend, "temporal_prior", False) else None
+        )
         for label, cfg in SETTINGS.items():
+            if cfg is not None and not cfg.prior and chained is None:
+                continue  # the same as "on" for a backend without a prior
             filt = TemporalFilter(cfg) if cfg is not None else None
+            ests = chained if cfg is not None and cfg.prior and chained is not None else raw
             t0 = time.perf_counter()
-            disps = [filt(p, d) if filt else d for p, d in zip(pairs, raw, strict=True)]
+            disps = [filt(p, d) if filt else d for p, d in zip(pairs, ests, strict=True)]
             filt_ms = 1000 * (time.perf_counter() - t0) / len(pairs)
             lefts = [d.left for d in disps]
             views = [synthesize_views(p, d, [0.5])[0].image * 255 for p, d in zip(pairs, disps, strict=True)]
@@ -85,6 +96,16 @@ def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
                 row.update(accuracy(lefts, gts))
             res[f"{name}/{label}"] = {k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}
     return res
+
+
+def chained_estimates(backend, pairs, drange) -> list:
+    """Each frame estimated with the previous one's maps as its prior (what the pipeline does
+    with the temporal filter on)."""
+    chain, out = PriorChain(), []
+    for p in pairs:
+        out.append(backend.estimate(p, drange, prior=chain.prior(p)))
+        chain.update(p, out[-1])
+    return out
 
 
 def main(argv=None) -> int:

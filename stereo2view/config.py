@@ -330,6 +330,14 @@ class TemporalConfig(_Checked):
         help="the motion-compensated history is taken where its colour residual times F is below "
         "the unmoved history's (static content keeps its history); 0 = always compensated",
     )
+    prior: bool = setting(
+        True,
+        key="temporal_prior",
+        name="prior",
+        help="the learned backends keep each pixel's previous-frame disparity (motion-compensated) "
+        "unless the new one matches clearly better: less flicker (on; --no-temporal-prior turns "
+        "it off)",
+    )
 
     def active_for(self, source_kind: str) -> bool:
         """Whether the filter runs for a source of this kind (``auto``: every multi-frame source)."""

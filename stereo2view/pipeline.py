@@ -43,6 +43,7 @@ from .sinks import open_sinks, settings_hash
 from .stages import OrderedWorker, prefetch
 from .synthesis.views import synthesize_views
 from .temporal import TemporalFilter
+from .temporal_prior import PriorChain
 from .threads import limit_this_thread, thread_limits
 from .types import Disparity, DisparityRange, StereoPair
 
@@ -431,6 +432,15 @@ class _Loop:
         # with their disparities held 0.8 GB).
         self.warmup = warmup_frames(cfg)
         self.warmers: dict[int, TemporalFilter] = {}
+        # The previous frame's maps for a backend that takes them (the learned ones), with the
+        # temporal filter only. The chain restarts at fixed positions, ``warmup`` frames before
+        # each segment start, where every run that writes the segment starts reading.
+        self.chain = (
+            PriorChain()
+            if tfilter is not None and cfg.temporal.prior and getattr(backend, "temporal_prior", False)
+            else None
+        )
+        self.chained = -1  # the position the chain holds
 
     def run(
         self,
@@ -497,7 +507,13 @@ class _Loop:
         """The backend's disparity of ``pair`` (position ``p``), fed to the filters that warm up
         for the segment starts within ``warmup`` frames after it."""
         t = time.perf_counter()
-        disp = self.backend.estimate(pair, self.drange)
+        if self.chain is None:
+            disp = self.backend.estimate(pair, self.drange)
+        else:
+            restart = (p + self.warmup) % self.cfg.resume.segment_frames == 0 or self.chained != p - 1
+            disp = self.backend.estimate(pair, self.drange, prior=None if restart else self.chain.prior(pair))
+            self.chain.update(pair, disp)
+            self.chained = p
         if self.tfilter is not None:
             n = self.cfg.resume.segment_frames
             for s in range((p // n + 1) * n, p + self.warmup + 1, n):

@@ -44,7 +44,7 @@ from .types import Disparity, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TemporalFilter", "intensity_change"]
+__all__ = ["TemporalFilter", "flow_to_previous", "intensity_change", "local_residual", "new_flow_estimator"]
 
 _CONF_FLOOR = np.float32(0.05)
 _DILATE = np.ones((5, 5), np.uint8)
@@ -83,6 +83,38 @@ def _mean_grey(img: np.ndarray) -> np.ndarray:
 def intensity_change(prev: np.ndarray, cur: np.ndarray, blur: float = 1.0) -> np.ndarray:
     """``(H, W)`` largest per-channel change of two blurred ``(H, W, 3)`` images, dilated 5x5."""
     return _change(_grey(cur, blur), _grey(prev, blur))
+
+
+def new_flow_estimator() -> Any:
+    """The dense optical flow :func:`flow_to_previous` uses (OpenCV DIS, preset FAST)."""
+    return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)  # type: ignore[attr-defined]
+
+
+def flow_to_previous(dis: Any, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """``(H, W, 2)`` float32 map for ``cv2.remap``: each pixel of ``cur`` -> its position in
+    ``prev`` (both ``(H, W)`` float32 grey in [0, 1]); ``dis`` from :func:`new_flow_estimator`.
+    Frames wider than ``_FLOW_MAX_WIDTH`` get their flow from a downscaled copy."""
+    if cur.shape != prev.shape:
+        raise ValueError(f"frames {cur.shape} and {prev.shape} differ")
+    h, w = cur.shape
+    k = max(1, int(np.ceil(w / _FLOW_MAX_WIDTH)))  # flow on a k-times smaller copy (cost)
+    small = (w // k, h // k)
+    a, b = (
+        np.clip((cv2.resize(g, small, interpolation=cv2.INTER_AREA) if k > 1 else g) * 255, 0, 255).astype(
+            np.uint8
+        )
+        for g in (cur, prev)
+    )
+    f = dis.calc(a, b, None)  # (h/k, w/k, 2): cur(x) ~ prev(x + f)
+    if k > 1:
+        f = cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(w / small[0])
+    xx, yy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    return np.dstack([xx + f[..., 0], yy + f[..., 1]])
+
+
+def local_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(H, W)`` local (7x7 box) mean of ``|a - b|`` (largest channel for ``(H, W, 3)`` images)."""
+    return _residual(a, b) if a.ndim == 3 else cv2.blur(cv2.absdiff(a, b), (7, 7))
 
 
 class _Side:
@@ -170,21 +202,8 @@ class TemporalFilter:
         if not self.cfg.flow or self._prev_left is None or self._prev_left.shape != cur.shape:
             return None
         if self._dis is None:
-            self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)  # type: ignore[attr-defined]
-        h, w = cur.shape
-        k = max(1, int(np.ceil(w / _FLOW_MAX_WIDTH)))  # flow on a k-times smaller copy (cost)
-        small = (w // k, h // k)
-        a, b = (
-            np.clip(
-                (cv2.resize(g, small, interpolation=cv2.INTER_AREA) if k > 1 else g) * 255, 0, 255
-            ).astype(np.uint8)
-            for g in (cur, self._prev_left)
-        )
-        f = self._dis.calc(a, b, None)  # (h/k, w/k, 2): cur(x) ~ prev(x + f)
-        if k > 1:
-            f = cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(w / small[0])
-        xx, yy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-        return np.dstack([xx + f[..., 0], yy + f[..., 1]])
+            self._dis = new_flow_estimator()
+        return flow_to_previous(self._dis, cur, self._prev_left)
 
     def __call__(self, pair: StereoPair, disp: Disparity) -> Disparity:
         if disp.shape != (pair.height, pair.width):

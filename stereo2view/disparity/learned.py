@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import S2VError
+from ..temporal_prior import TemporalPrior
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .borders import flat_margin
@@ -213,6 +214,7 @@ class LearnedBackend:
     """
 
     name = "learned"
+    temporal_prior = True  # estimate() takes the previous frame's maps (``prior``)
 
     def __init__(
         self,
@@ -324,10 +326,17 @@ class LearnedBackend:
         return {"d_left": d_l, "d_right": d_r, **up}
 
     def _strip(
-        self, pair: StereoPair, y0: int, y1: int, drange: DisparityRange, margins: tuple[int, int]
+        self,
+        pair: StereoPair,
+        y0: int,
+        y1: int,
+        drange: DisparityRange,
+        margins: tuple[int, int],
+        prior: TemporalPrior | None,
     ) -> dict[str, np.ndarray]:
-        """Final input-scale maps of rows ``[y0, y1)``: network, propagation, occlusion fill,
-        median and confidence (the numpy arrays ``estimate`` blends)."""
+        """Final input-scale maps of rows ``[y0, y1)``: network, propagation (with the ``prior``'s
+        hysteresis), occlusion fill, median and confidence (the numpy arrays ``estimate``
+        blends)."""
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
         if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
             g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
@@ -345,6 +354,7 @@ class LearnedBackend:
                 margins=margins,
                 seeds=seeds,
                 match_range=None if search is None else (float(search[0]), float(search[1])),
+                prior=None if prior is None else (prior.left[y0:y1], prior.right[y0:y1]),
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
         if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
@@ -361,9 +371,16 @@ class LearnedBackend:
         )
         return {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
 
-    def estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity:
+    def estimate(
+        self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None = None
+    ) -> Disparity:
+        """Both maps of ``pair`` over ``drange``. ``prior``: the previous frame's maps on this
+        frame's pixels (:class:`~stereo2view.temporal_prior.PriorChain`, video only): each pixel
+        keeps the prior's value unless its new one matches clearly better (needs propagation)."""
         drange.check_fits(pair.width)
         h, w = pair.height, pair.width
+        if prior is not None and prior.shape != (h, w):
+            raise ValueError(f"prior {prior.shape} does not match the pair {h}x{w}")
         rows = max(64, self.max_pixels // max(w, 1))
         strips = row_strips(h, rows, self.overlap)
         # Flat margins of the whole frame (not per strip): matches there count as outside the view.
@@ -372,14 +389,14 @@ class LearnedBackend:
         if len(strips) == 1:  # the whole frame: its maps as they are, no blend buffers
             out = {
                 k: v.astype(np.float32, copy=False)
-                for k, v in self._strip(pair, 0, h, drange, margins).items()
+                for k, v in self._strip(pair, 0, h, drange, margins, prior).items()
             }
         else:
             acc: dict[str, np.ndarray] = {}
             weight = np.zeros((h, 1), np.float32)
             for y0, y1 in strips:
                 wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2))[:, None]
-                for k, v in self._strip(pair, y0, y1, drange, margins).items():
+                for k, v in self._strip(pair, y0, y1, drange, margins, prior).items():
                     if k not in acc:
                         acc[k] = np.zeros((h, w), np.float32)
                     acc[k][y0:y1] += wy * v.astype(np.float32)

@@ -78,6 +78,12 @@ MATCH_LR_TOL = 1.0  # half-resolution px
 # candidate costs about the same and winner-take-all lands on the range's ends (a CG clip's walls:
 # 9 % of the pixels moved, the views' left-right agreement 91.5 -> 89.3 %; gated, 91.4 %).
 MATCH_MIN_STD = 0.005
+# The previous frame's value (``propagate_views(prior=...)``) is kept unless the new one matches
+# better by 1.5 bits a window pixel (5x5): a learned map's sub-pixel and few-px changes between
+# frames at a static point carry no photometric evidence. Generated clips with grain, filtered
+# flicker (static / panning): no prior 0.081 / 0.081 px a frame, 1 bit 0.053 / 0.052, 1.5 bits
+# 0.044 / 0.043, 2 bits 0.040 / 0.038 at +0.07 px EPE (a first sweep, sgbm 0.049 / 0.049).
+PRIOR_MARGIN = 1.5
 MATCH_MAX_CANDIDATES = 256  # at half resolution (a span of 512 px): wider, no block matching (its time)
 
 
@@ -379,6 +385,7 @@ def propagate_views(
     seeds: tuple[np.ndarray, np.ndarray] | None = None,
     engine: str = "numba",
     match_range: tuple[float, float] | None = None,
+    prior: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (``HALF_WINDOW`` boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
@@ -393,18 +400,24 @@ def propagate_views(
     census block matching at half resolution over that range (:func:`block_match`, both views,
     left-right checked, textured), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
     small structures the 1/4-scale network never held (skipped over ``MATCH_MAX_CANDIDATES``
-    half-resolution candidates or more: its time grows with the span). ``engine``: the choice step's
-    implementation (:func:`_choose`; same result)."""
+    half-resolution candidates or more: its time grows with the span). ``prior``: the previous
+    frame's left- and right-referenced maps on this frame's pixels (NaN where none,
+    :class:`stereo2view.temporal_prior.TemporalPrior`): last, each pixel keeps the prior's value
+    unless its new one matches better by ``PRIOR_MARGIN`` bits a pixel (a hysteresis against
+    flicker). ``engine``: the choice step's implementation (:func:`_choose`; same result)."""
     for name, a in (("left", left), ("right", right), ("d_left", d_left), ("d_right", d_right)):
         if a.ndim != 2 or a.shape != d_left.shape:
             raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}, got {a.shape}")
     h, w = d_left.shape
     d_l = np.array(d_left, dtype=np.float32)  # copies: the inputs are never written
     d_r = np.array(d_right, dtype=np.float32)
-    if seeds is not None and any(x.shape != d_left.shape for x in seeds):
-        raise ValueError(f"seeds must be (H, W) like d_left {d_left.shape}")
+    for name, pair in (("seeds", seeds), ("prior", prior)):
+        if pair is not None and any(x.shape != d_left.shape for x in pair):
+            raise ValueError(f"{name} must be (H, W) like d_left {d_left.shape}")
     full_sigs = (
-        _signatures(left, right) if seeds is not None or full_rounds or match_range is not None else None
+        _signatures(left, right)
+        if seeds is not None or prior is not None or full_rounds or match_range is not None
+        else None
     )
     size = (w // 2, h // 2)
 
@@ -461,4 +474,11 @@ def propagate_views(
             propagate, window=FULL_WINDOW, rounds=full_rounds, margin=MARGIN, steps=STEPS_FULL, engine=engine
         )
         d_l, d_r = _both(full_sigs, d_l, d_r, at_full, margins)
+    if prior is not None and full_sigs is not None:
+        # the prior is the own value (its NaNs the new one) and the new map the candidate
+        own_l, own_r = (
+            np.where(np.isnan(p), d, p).astype(np.float32) for p, d in zip(prior, (d_l, d_r), strict=True)
+        )
+        take_new = partial(adopt, window=SEED_WINDOW, margin=PRIOR_MARGIN, engine=engine)
+        d_l, d_r = _both(full_sigs, own_l, own_r, take_new, margins, (d_l, d_r))
     return d_l, d_r

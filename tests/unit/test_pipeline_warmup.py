@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from stereo2view.config import build_config
@@ -69,3 +71,51 @@ def test_the_filter_smooths_within_a_segment():
     raw = [_NoisyBackend().estimate(pair, RANGE).left for pair in pairs]
     filtered = [o.left for o in outs if o is not None]
     assert np.abs(np.diff(filtered, axis=0)).mean() < 0.6 * np.abs(np.diff(raw, axis=0)).mean()
+
+
+class _StickyBackend(_NoisyBackend):
+    """Takes a prior (as the learned backends do): its map is the mean of the prior and a fresh
+    noisy one, so each frame's map depends on the whole chain of frames before it."""
+
+    temporal_prior = True
+
+    def __init__(self) -> None:
+        self.priors: list[int] = []  # the frames estimated with a prior
+
+    def estimate(self, pair, drange, prior=None) -> Disparity:
+        d = super().estimate(pair, drange)
+        if prior is None:
+            return d
+        self.priors.append(pair.index)
+        return replace(d, left=0.5 * (d.left + prior.left), right=0.5 * (d.right + prior.right))
+
+
+def test_the_prior_chain_restarts_where_every_run_of_a_segment_starts_reading():
+    """The previous frame's maps reach the backend with the filter on; the chain restarts
+    ``warmup`` frames before each segment start, so a resumed run gives the same frames; off
+    with ``--no-temporal-prior``."""
+    pairs = _pairs()
+    seg = 12
+    cfg = build_config(["in.mp4"], {"segment_frames": seg, "temporal": "on"})
+    whole = _Loop(
+        cfg, _StickyBackend(), RANGE, [], TemporalFilter(cfg.temporal), [], {"disparity": 0.0}, None
+    )
+    ref = [whole.estimate(p, pair) for p, pair in enumerate(pairs)]
+    assert whole.warmup == 8
+    restarts = {p for p in range(N) if p == 0 or (p + 8) % seg == 0}  # 0, 4, 16
+    assert set(range(N)) - set(whole.backend.priors) == restarts
+    resumed = _Loop(
+        cfg, _StickyBackend(), RANGE, [], TemporalFilter(cfg.temporal), [], {"disparity": 0.0}, None
+    )
+    for p in range(seg - 8, seg):
+        resumed.raw(p, pairs[p])
+    for p in range(seg, N):
+        out, want = resumed.estimate(p, pairs[p]), ref[p]
+        assert out is not None and want is not None and np.array_equal(out.left, want.left)
+    off = build_config(["in.mp4"], {"segment_frames": seg, "temporal": "on", "temporal_prior": False})
+    plain = _Loop(
+        off, _StickyBackend(), RANGE, [], TemporalFilter(off.temporal), [], {"disparity": 0.0}, None
+    )
+    for p, pair in enumerate(pairs):
+        plain.estimate(p, pair)
+    assert plain.backend.priors == []

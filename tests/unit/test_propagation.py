@@ -210,3 +210,24 @@ def test_block_matching_leaves_flat_areas_alone():
     a, b = propagate_views(left, right, flat, flat, half_rounds=0, full_rounds=0, match_range=(-16, 16))
     np.testing.assert_array_equal(a, flat)
     np.testing.assert_array_equal(b, flat)
+
+
+def test_a_prior_is_kept_unless_the_new_value_clearly_matches_better():
+    """Sub-pixel changes carry no evidence: the previous frame's value stays; a new value that
+    fixes a wrong prior wins; where the prior is NaN the new map passes unchanged."""
+    left, right, gt_l, gt_r = _scene(seed=5)
+    rng = np.random.default_rng(1)
+    new_l = gt_l + rng.uniform(-0.3, 0.3, gt_l.shape).astype(np.float32)  # this frame's jitter
+    new_r = gt_r + rng.uniform(-0.3, 0.3, gt_r.shape).astype(np.float32)
+    kept_l, kept_r = propagate_views(left, right, new_l, new_r, 0, 0, prior=(gt_l, gt_r))
+    assert (kept_l == gt_l).mean() > 0.99 and (kept_r == gt_r).mean() > 0.99
+    wrong_l = gt_l.copy()
+    wrong_l[16:48, 60:100] = 2.0  # the square missing from the prior: the new map brings it
+    out_l, _ = propagate_views(left, right, gt_l, gt_r, 0, 0, prior=(wrong_l, gt_r))
+    assert (out_l[20:44, 64:96] == 10.0).all()
+    none = np.full_like(gt_l, np.nan)
+    free_l, free_r = propagate_views(left, right, new_l, new_r, 0, 0, prior=(none, none))
+    np.testing.assert_array_equal(free_l, new_l)
+    np.testing.assert_array_equal(free_r, new_r)
+    with pytest.raises(ValueError, match="prior"):
+        propagate_views(left, right, gt_l, gt_r, prior=(gt_l[:-1], gt_r))

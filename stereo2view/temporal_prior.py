@@ -1,0 +1,112 @@
+"""The previous frame's disparities as a candidate for the next: learned maps that stay put.
+
+A learned network regresses a new continuous value at every pixel of every frame, so sensor
+grain and moving objects nearby change its output at static scene points (twice sgbm's
+frame-to-frame change, whose integer-cost matching keeps most values). :class:`PriorChain`
+carries a backend's previous maps onto the new frame's pixels: motion-compensated with the
+temporal filter's dense flow (:func:`stereo2view.temporal.flow_to_previous`, left view's flow
+for both maps), unresampled where the unmoved previous image matches better (static content),
+and NaN where the image changed by more than ``change`` (grey, blurred, dilated 5x5), so a
+moving or newly visible surface gets no prior. The backend then keeps the prior's value unless
+its new value matches the other view clearly better
+(:func:`stereo2view.disparity.propagation.propagate_views` ``prior``): a hysteresis on the
+photometric evidence, not a blend, so a real change of depth passes at once where the image
+shows it.
+
+Convention: maps ``d = x_L - x_R`` px at input resolution; ``left`` left-referenced, ``right``
+right-referenced, both on the new frame's pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .temporal import flow_to_previous, local_residual, new_flow_estimator
+from .types import Disparity, StereoPair
+
+__all__ = ["PRIOR_CHANGE", "PriorChain", "TemporalPrior"]
+
+# Grey change (blurred, dilated 5x5, [0, 1] units) above which a pixel gets no prior: twice the
+# temporal filter's ``change``, as the hysteresis itself still tests the match (grain of 0.015
+# stays well under it).
+PRIOR_CHANGE = 0.06
+_SELECT = 1.5  # the unmoved previous image is kept where its residual < 1.5x the moved one's
+_DILATE = np.ones((5, 5), np.uint8)
+
+
+@dataclass(frozen=True)
+class TemporalPrior:
+    """The previous frame's maps on this frame's pixels: ``left`` (left-referenced) and ``right``
+    (right-referenced) ``(H, W)`` float32 px, ``d = x_L - x_R``, NaN where there is none."""
+
+    left: np.ndarray
+    right: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.left.ndim != 2 or self.left.shape != self.right.shape:
+            raise ValueError(f"prior maps must be (H, W) alike, got {self.left.shape}, {self.right.shape}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.left.shape[0]), int(self.left.shape[1]))
+
+    def rows(self, y0: int, y1: int) -> TemporalPrior:
+        """The rows ``[y0, y1)`` (a strip of the frame)."""
+        return TemporalPrior(self.left[y0:y1], self.right[y0:y1])
+
+
+def _grey(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 mean of the channels, blurred with sigma 1 px (the change test's)."""
+    g = cv2.transform(np.ascontiguousarray(img, np.float32), np.full((1, 3), 1.0 / 3.0, np.float32))
+    return cv2.GaussianBlur(g, (0, 0), 1.0)
+
+
+class PriorChain:
+    """Feed it every frame in order: ``prior = chain.prior(pair)`` (``None`` for the first frame
+    or after :meth:`reset`), estimate with it, then ``chain.update(pair, disp)``. Holds the
+    previous frame's two grey views and two maps (32 MB at 1080p)."""
+
+    def __init__(self, change: float = PRIOR_CHANGE) -> None:
+        if change <= 0:
+            raise ValueError(f"change must be > 0, got {change}")
+        self.change = change
+        self._dis: Any = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame (the next one gets no prior)."""
+        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def update(self, pair: StereoPair, disp: Disparity) -> None:
+        """Keep ``pair``'s grey views and the maps estimated for it."""
+        if disp.shape != (pair.height, pair.width):
+            raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
+        self._prev = (_grey(pair.left), _grey(pair.right), disp.left, disp.right)
+
+    def prior(self, pair: StereoPair) -> TemporalPrior | None:
+        """The previous maps carried onto ``pair``'s pixels, or ``None`` (no previous frame, or
+        one of another size)."""
+        if self._prev is None or self._prev[0].shape != (pair.height, pair.width):
+            return None
+        g_l0, g_r0, d_l0, d_r0 = self._prev
+        g_l, g_r = _grey(pair.left), _grey(pair.right)
+        if self._dis is None:
+            self._dis = new_flow_estimator()
+        flow = flow_to_previous(self._dis, g_l, g_l0)
+        maps = []
+        for g0, g, d0 in ((g_l0, g_l, d_l0), (g_r0, g_r, d_r0)):
+            g_f = cv2.remap(g0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            d_f = cv2.remap(
+                d0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
+            )
+            unmoved = (local_residual(g, g_f) * np.float32(_SELECT) >= local_residual(g, g0)).view(np.uint8)
+            cv2.copyTo(g0, unmoved, g_f)
+            cv2.copyTo(d0, unmoved, d_f)
+            changed = cv2.dilate(cv2.absdiff(g, g_f), _DILATE) > self.change
+            d_f[changed] = np.nan
+            maps.append(d_f)
+        return TemporalPrior(maps[0], maps[1])

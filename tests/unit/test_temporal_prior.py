@@ -1,0 +1,108 @@
+"""The previous frame's maps carried onto the next: static, panned, changed content; and the
+learned backend's maps with a prior from frame to frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereo2view.disparity.base import create_backend
+from stereo2view.synthetic import synthetic_pair
+from stereo2view.temporal_prior import PriorChain, TemporalPrior
+from stereo2view.types import Disparity, DisparityRange, StereoPair
+
+H, W = 96, 160
+RANGE = DisparityRange(-16, 16)
+
+
+def _disp(left: np.ndarray, right: np.ndarray) -> Disparity:
+    one = np.ones(left.shape, np.float32)
+    return Disparity(left, right, one, one > 0, one, one > 0, RANGE, "test")
+
+
+def _texture(seed: int = 0, w: int = W) -> np.ndarray:
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur(rng.random((H, w, 3)).astype(np.float32), (0, 0), 1.5)
+
+
+def test_a_static_frame_gets_the_previous_maps_unresampled():
+    img = _texture()
+    d_l = np.linspace(-5, 5, W, dtype=np.float32)[None].repeat(H, 0)
+    chain = PriorChain()
+    assert chain.prior(StereoPair(img, img, index=0)) is None  # no previous frame yet
+    chain.update(StereoPair(img, img, index=0), _disp(d_l, d_l + 1))
+    prior = chain.prior(StereoPair(img, img, index=1))
+    assert isinstance(prior, TemporalPrior) and prior.shape == (H, W)
+    np.testing.assert_array_equal(prior.left, d_l)
+    np.testing.assert_array_equal(prior.right, d_l + 1)
+    chain.reset()
+    assert chain.prior(StereoPair(img, img, index=1)) is None
+
+
+def test_a_pan_carries_the_maps_with_the_scene_and_changed_pixels_get_none():
+    wide = _texture(1, W + 8)
+    prev, cur = wide[:, 4 : W + 4], wide[:, 0:W]  # the camera pans: cur(x) = prev(x - 4)
+    xs = np.arange(W + 8, dtype=np.float32)
+    d_wide = np.broadcast_to(0.05 * xs, (H, W + 8)).astype(np.float32)  # moves with the scene
+    chain = PriorChain()
+    chain.update(
+        StereoPair(prev, prev, index=0), _disp(d_wide[:, 4 : W + 4].copy(), d_wide[:, 4 : W + 4].copy())
+    )
+    changed = cur.copy()
+    changed[30:60, 60:100] = 1.0  # something new (white) appears
+    prior = chain.prior(StereoPair(changed, changed, index=1))
+    assert prior is not None
+    inner = (slice(8, 24), slice(16, W - 16))
+    err = np.abs(prior.left[inner] - d_wide[:, 0:W][inner])
+    assert np.nanmean(err) < 0.05 and np.isfinite(prior.left[inner]).mean() > 0.95
+    assert np.isnan(prior.left[34:56, 64:96]).all() and np.isnan(prior.right[34:56, 64:96]).all()
+
+
+def test_checks():
+    img = _texture()
+    chain = PriorChain()
+    with pytest.raises(ValueError, match="does not match"):
+        chain.update(
+            StereoPair(img, img, index=0),
+            _disp(np.zeros((H, W - 1), np.float32), np.zeros((H, W - 1), np.float32)),
+        )
+    with pytest.raises(ValueError, match="alike"):
+        TemporalPrior(np.zeros((H, W), np.float32), np.zeros((H, W + 1), np.float32))
+    with pytest.raises(ValueError, match="change"):
+        PriorChain(change=0)
+    chain.update(
+        StereoPair(img, img, index=0), _disp(np.zeros((H, W), np.float32), np.zeros((H, W), np.float32))
+    )
+    small = img[:-8]
+    assert chain.prior(StereoPair(small, small, index=1)) is None  # another size: no prior
+
+
+def test_learned_maps_move_less_between_noisy_frames_with_the_prior():
+    """Two frames of a static scene under independent grain: with the first frame's maps as the
+    prior, the second frame's maps stay closer to the first (the flicker the prior exists for),
+    and no less accurate."""
+    backend = create_backend("learned", device="cpu")
+    pair, gt = synthetic_pair(256, 128, DisparityRange(-12, 12), seed=2)
+    rng = np.random.default_rng(0)
+
+    def grainy(i: int) -> StereoPair:
+        l, r = (
+            np.clip(x + rng.normal(0, 0.015, x.shape), 0, 1).astype(np.float32)
+            for x in (pair.left, pair.right)
+        )
+        return StereoPair(l, r, index=i)
+
+    a, b = grainy(0), grainy(1)
+    first = backend.estimate(a, RANGE)
+    chain = PriorChain()
+    chain.update(a, first)
+    prior = chain.prior(b)
+    assert prior is not None
+    free, held = backend.estimate(b, RANGE), backend.estimate(b, RANGE, prior=prior)
+    moved_free, moved_held = (np.abs(x.left - first.left).mean() for x in (free, held))
+    assert moved_held < 0.5 * moved_free
+    assert np.abs(held.left - gt).mean() < np.abs(free.left - gt).mean() + 0.05
+    with pytest.raises(ValueError, match="prior"):
+        backend.estimate(b, RANGE, prior=prior.rows(0, 64))
