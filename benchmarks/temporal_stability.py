@@ -73,14 +73,13 @@ def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
         for p in pairs:
             raw.append(backend.estimate(p, drange))
         est_s = (time.perf_counter() - t0) / len(pairs)
-        chained = (
-            chained_estimates(backend, pairs, drange) if getattr(backend, "temporal_prior", False) else None
-        )
+        prior = getattr(backend, "temporal_prior", False)
+        chained = {f: chained_estimates(backend, pairs, drange, f) for f in (True, False)} if prior else None
         for label, cfg in SETTINGS.items():
             if cfg is not None and not cfg.prior and chained is None:
                 continue  # the same as "on" for a backend without a prior
             filt = TemporalFilter(cfg) if cfg is not None else None
-            ests = chained if cfg is not None and cfg.prior and chained is not None else raw
+            ests = chained[cfg.flow] if cfg is not None and cfg.prior and chained is not None else raw
             t0 = time.perf_counter()
             disps = [filt(p, d) if filt else d for p, d in zip(pairs, ests, strict=True)]
             filt_ms = 1000 * (time.perf_counter() - t0) / len(pairs)
@@ -98,10 +97,10 @@ def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
     return res
 
 
-def chained_estimates(backend, pairs, drange) -> list:
+def chained_estimates(backend, pairs, drange, flow: bool) -> list:
     """Each frame estimated with the previous one's maps as its prior (what the pipeline does
-    with the temporal filter on)."""
-    chain, out = PriorChain(), []
+    with the temporal filter on; ``flow``: motion-compensated)."""
+    chain, out = PriorChain(flow=flow), []
     for p in pairs:
         out.append(backend.estimate(p, drange, prior=chain.prior(p)))
         chain.update(p, out[-1])

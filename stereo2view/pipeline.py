@@ -436,7 +436,7 @@ class _Loop:
         # temporal filter only. The chain restarts at fixed positions, ``warmup`` frames before
         # each segment start, where every run that writes the segment starts reading.
         self.chain = (
-            PriorChain()
+            PriorChain(flow=cfg.temporal.flow)
             if tfilter is not None and cfg.temporal.prior and getattr(backend, "temporal_prior", False)
             else None
         )

@@ -68,12 +68,13 @@ def _grey(img: np.ndarray) -> np.ndarray:
 class PriorChain:
     """Feed it every frame in order: ``prior = chain.prior(pair)`` (``None`` for the first frame
     or after :meth:`reset`), estimate with it, then ``chain.update(pair, disp)``. Holds the
-    previous frame's two grey views and two maps (32 MB at 1080p)."""
+    previous frame's two grey views and two maps (32 MB at 1080p). ``flow=False``: no motion
+    compensation (the maps stay where they were; the change test drops what moved)."""
 
-    def __init__(self, change: float = PRIOR_CHANGE) -> None:
+    def __init__(self, change: float = PRIOR_CHANGE, flow: bool = True) -> None:
         if change <= 0:
             raise ValueError(f"change must be > 0, got {change}")
-        self.change = change
+        self.change, self.flow = change, flow
         self._dis: Any = None
         self.reset()
 
@@ -94,18 +95,25 @@ class PriorChain:
             return None
         g_l0, g_r0, d_l0, d_r0 = self._prev
         g_l, g_r = _grey(pair.left), _grey(pair.right)
-        if self._dis is None:
-            self._dis = new_flow_estimator()
-        flow = flow_to_previous(self._dis, g_l, g_l0)
+        flow = None
+        if self.flow:
+            if self._dis is None:
+                self._dis = new_flow_estimator()
+            flow = flow_to_previous(self._dis, g_l, g_l0)
         maps = []
         for g0, g, d0 in ((g_l0, g_l, d_l0), (g_r0, g_r, d_r0)):
-            g_f = cv2.remap(g0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            d_f = cv2.remap(
-                d0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
-            )
-            unmoved = (local_residual(g, g_f) * np.float32(_SELECT) >= local_residual(g, g0)).view(np.uint8)
-            cv2.copyTo(g0, unmoved, g_f)
-            cv2.copyTo(d0, unmoved, d_f)
+            if flow is None:
+                g_f, d_f = g0, d0.copy()
+            else:
+                g_f = cv2.remap(g0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                d_f = cv2.remap(
+                    d0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
+                )
+                unmoved = (local_residual(g, g_f) * np.float32(_SELECT) >= local_residual(g, g0)).view(
+                    np.uint8
+                )
+                cv2.copyTo(g0, unmoved, g_f)
+                cv2.copyTo(d0, unmoved, d_f)
             changed = cv2.dilate(cv2.absdiff(g, g_f), _DILATE) > self.change
             d_f[changed] = np.nan
             maps.append(d_f)

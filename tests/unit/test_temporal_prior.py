@@ -106,3 +106,18 @@ def test_learned_maps_move_less_between_noisy_frames_with_the_prior():
     assert np.abs(held.left - gt).mean() < np.abs(free.left - gt).mean() + 0.05
     with pytest.raises(ValueError, match="prior"):
         backend.estimate(b, RANGE, prior=prior.rows(0, 64))
+
+
+def test_without_flow_the_maps_stay_and_what_moved_gets_none():
+    rng = np.random.default_rng(2)
+    blocks = rng.integers(0, 2, (H // 4, (W + 8) // 4)).astype(np.float32)  # 4x4 px squares
+    wide = np.repeat(np.repeat(blocks, 4, 0), 4, 1)[..., None].repeat(3, 2)
+    prev, cur = wide[:, 4 : W + 4], wide[:, 0:W]
+    d = np.full((H, W), 3.0, np.float32)
+    chain = PriorChain(flow=False)
+    chain.update(StereoPair(prev, prev, index=0), _disp(d, d))
+    prior = chain.prior(StereoPair(cur, cur, index=1))
+    assert prior is not None and np.isnan(prior.left).mean() > 0.9  # the pan changed the image
+    chain.update(StereoPair(cur, cur, index=1), _disp(d, d))
+    prior = chain.prior(StereoPair(cur, cur, index=2))
+    assert prior is not None and np.array_equal(prior.left, d)
