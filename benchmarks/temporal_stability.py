@@ -13,7 +13,7 @@ one's maps (:class:`stereo2view.temporal_prior.PriorChain`, as the pipeline does
 without.
 
     python benchmarks/temporal_stability.py [--video PATH] [--frames 24] [--scale 0.25] [--pan 1.5]
-        [--backends sgbm] [--no-real] > out.json
+        [--backends sgbm] [--no-real] [--size 160x96] [--seeds 1] > out.json
 """
 
 from __future__ import annotations
@@ -118,28 +118,50 @@ def main(argv=None) -> int:
     ap.add_argument("--backends", default="sgbm,semidense")
     ap.add_argument("--pan", type=float, default=1.5, help="camera pan of the panning clip, px/frame")
     ap.add_argument("--no-real", action="store_true", help="skip the real clip")
+    ap.add_argument("--size", default="160x96", help="size of the generated clips, WxH")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="generated clips per camera (seeds 0..N-1): figures are their means",
+    )
     args = ap.parse_args(argv)
     backends = args.backends.split(",")
+    width, height = (int(v) for v in args.size.lower().split("x"))
     report: dict = {}
 
     for key, pan in (("generated", 0.0), ("panning", args.pan)):
-        seq = moving_layers_sequence(frames=args.frames, pan=pan)
-        pairs = [StereoPair(l, r, index=i) for i, (l, r) in enumerate(zip(seq.left, seq.right, strict=True))]
-        static = [np.zeros_like(seq.gt[0], bool)] + [
-            static_mask_from_gt(seq.gt[t - 1], seq.gt[t], pan=pan) for t in range(1, len(seq.gt))
-        ]
-        lo, hi = seq.range
-        gt_views = [
-            synthesize_views(p, _gt_disp(g, p), [0.5])[0].image * 255
-            for p, g in zip(pairs, seq.gt, strict=True)
-        ]
+        runs = []
+        for seed in range(args.seeds):
+            seq = moving_layers_sequence(frames=args.frames, width=width, height=height, seed=seed, pan=pan)
+            pairs = [
+                StereoPair(l, r, index=i) for i, (l, r) in enumerate(zip(seq.left, seq.right, strict=True))
+            ]
+            static = [np.zeros_like(seq.gt[0], bool)] + [
+                static_mask_from_gt(seq.gt[t - 1], seq.gt[t], pan=pan) for t in range(1, len(seq.gt))
+            ]
+            lo, hi = seq.range
+            gt_views = [
+                synthesize_views(p, _gt_disp(g, p), [0.5])[0].image * 255
+                for p, g in zip(pairs, seq.gt, strict=True)
+            ]
+            runs.append(
+                {
+                    "gt_view_flicker": round(flicker(gt_views, static, pan)["flicker"], 4),
+                    **run_clip(
+                        pairs,
+                        DisparityRange(np.floor(lo) - 4, np.ceil(hi) + 4),
+                        backends,
+                        seq.gt,
+                        static,
+                        pan,
+                    ),
+                }
+            )
         report[key] = {
-            "clip": f"moving layers {pairs[0].width}x{pairs[0].height}, {len(pairs)} frames, noise 0.015, "
-            f"GT {lo:g}..{hi:g} px, camera pan {pan:g} px/frame",
-            "gt_view_flicker": round(flicker(gt_views, static, pan)["flicker"], 4),
-            **run_clip(
-                pairs, DisparityRange(np.floor(lo) - 4, np.ceil(hi) + 4), backends, seq.gt, static, pan
-            ),
+            "clip": f"moving layers {width}x{height}, {args.frames} frames, noise 0.015, camera pan "
+            f"{pan:g} px/frame, seeds 0..{args.seeds - 1}" + (" (means)" if args.seeds > 1 else ""),
+            **_mean_of(runs),
         }
 
     if args.video.is_file() and not args.no_real:
@@ -154,6 +176,23 @@ def main(argv=None) -> int:
     json.dump(report, sys.stdout, indent=1)
     print()
     return 0
+
+
+def _mean_of(runs: list[dict]) -> dict:
+    """``runs`` (one report per seed) with every number replaced by its mean over the runs (one
+    run: as it is)."""
+    if len(runs) == 1:
+        return runs[0]
+
+    def mean(values):
+        first = values[0]
+        if isinstance(first, dict):
+            return {k: mean([v[k] for v in values]) for k in first}
+        if isinstance(first, (int, float)):
+            return round(float(np.mean(values)), 4)
+        return first
+
+    return mean(runs)
 
 
 def _gt_disp(gt: np.ndarray, pair: StereoPair):
