@@ -121,3 +121,27 @@ def test_without_flow_the_maps_stay_and_what_moved_gets_none():
     chain.update(StereoPair(cur, cur, index=1), _disp(d, d))
     prior = chain.prior(StereoPair(cur, cur, index=2))
     assert prior is not None and np.array_equal(prior.left, d)
+
+
+def test_a_prior_reaches_every_row_strip():
+    """Frames in row strips take the prior's rows in each strip: between two grainy frames the
+    maps move less with the prior in the top, middle and bottom rows alike."""
+    backend = create_backend("learned", device="cpu", max_pixels=256 * 64, overlap=16)
+    pair, _ = synthetic_pair(256, 160, DisparityRange(-12, 12), seed=3)
+    rng = np.random.default_rng(1)
+    a, b = (
+        StereoPair(
+            *(
+                np.clip(x + rng.normal(0, 0.015, x.shape), 0, 1).astype(np.float32)
+                for x in (pair.left, pair.right)
+            ),
+            index=i,
+        )
+        for i in range(2)
+    )
+    first = backend.estimate(a, RANGE)
+    free = backend.estimate(b, RANGE)
+    held = backend.estimate(b, RANGE, prior=TemporalPrior(first.left, first.right))
+    for rows in (slice(0, 48), slice(56, 104), slice(112, 160)):  # strips of 64 rows
+        moved_free, moved_held = (np.abs(x.left[rows] - first.left[rows]).mean() for x in (free, held))
+        assert moved_held < 0.7 * moved_free  # without the prior in a strip: about 1
