@@ -52,6 +52,11 @@ def main() -> None:
         action="store_true",
         help="leave glibc's malloc as it is (the CLI keeps freed memory)",
     )
+    ap.add_argument(
+        "--no-temporal-prior",
+        action="store_true",
+        help="the learned backends without the previous frame's maps (their cost, measured)",
+    )
     a = ap.parse_args()
     if not a.system_malloc:
         from stereo2view.heap import retain_freed_memory
@@ -65,7 +70,8 @@ def main() -> None:
     a.work.mkdir(parents=True, exist_ok=True)
     clip = make_clip(a.work / f"m1080_{a.frames}_SBS.mp4", a.frames)
     out = a.work / f"out_{a.model}"
-    cfg = build_config([clip], {"range": tuple(a.range), "model": a.model}, preset=a.preset, output=out)
+    flags = {"range": tuple(a.range), "model": a.model, "temporal_prior": not a.no_temporal_prior}
+    cfg = build_config([clip], flags, preset=a.preset, output=out)
     t0 = time.perf_counter()
     res = run(cfg)
     wall = time.perf_counter() - t0
@@ -81,6 +87,7 @@ def main() -> None:
                 "preset": a.preset,
                 "range": list(a.range),
                 "system_malloc": a.system_malloc,
+                "temporal_prior": not a.no_temporal_prior,
                 "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
                 "seconds_per_frame": {k: round(v / n, 3) for k, v in res.seconds.items()},
                 "wall_per_frame_s": round(wall / n, 3),
