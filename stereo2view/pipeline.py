@@ -440,7 +440,7 @@ class _Loop:
             if tfilter is not None and cfg.temporal.prior and getattr(backend, "temporal_prior", False)
             else None
         )
-        self.chained = -1  # the position the chain holds
+        self.chained: int | None = None  # the position whose maps the chain holds
 
     def run(
         self,

@@ -81,12 +81,20 @@ class PriorChain:
     def reset(self) -> None:
         """Forget the previous frame (the next one gets no prior)."""
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._greys: tuple[StereoPair, np.ndarray, np.ndarray] | None = None  # the last prior()'s
+
+    def _greys_of(self, pair: StereoPair) -> tuple[np.ndarray, np.ndarray]:
+        """Both blurred grey views of ``pair`` (made once for its prior() and update())."""
+        if self._greys is None or self._greys[0] is not pair:
+            self._greys = (pair, _grey(pair.left), _grey(pair.right))
+        return self._greys[1], self._greys[2]
 
     def update(self, pair: StereoPair, disp: Disparity) -> None:
         """Keep ``pair``'s grey views and the maps estimated for it."""
         if disp.shape != (pair.height, pair.width):
             raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
-        self._prev = (_grey(pair.left), _grey(pair.right), disp.left, disp.right)
+        self._prev = (*self._greys_of(pair), disp.left, disp.right)
+        self._greys = None
 
     def prior(self, pair: StereoPair) -> TemporalPrior | None:
         """The previous maps carried onto ``pair``'s pixels, or ``None`` (no previous frame, or
@@ -94,7 +102,7 @@ class PriorChain:
         if self._prev is None or self._prev[0].shape != (pair.height, pair.width):
             return None
         g_l0, g_r0, d_l0, d_r0 = self._prev
-        g_l, g_r = _grey(pair.left), _grey(pair.right)
+        g_l, g_r = self._greys_of(pair)
         flow = None
         if self.flow:
             if self._dis is None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import astuple
 from pathlib import Path
 
 import cv2
@@ -354,7 +355,7 @@ class LearnedBackend:
                 margins=margins,
                 seeds=seeds,
                 match_range=None if search is None else (float(search[0]), float(search[1])),
-                prior=None if prior is None else (prior.left[y0:y1], prior.right[y0:y1]),
+                prior=None if prior is None else astuple(prior.rows(y0, y1)),
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
         if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
