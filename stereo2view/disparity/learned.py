@@ -209,7 +209,9 @@ class LearnedBackend:
     census block matching at half resolution over the scene's support
     (:func:`.propagation.block_match`, left-right checked, textured areas only): structures a
     few px wide that the 1/4-scale network never held (dev bad-2 8.84 -> 8.25 % on Middlebury
-    2006). Frames above
+    2006). ``full_block_matching`` (opt-in, ``--model-option full_block_matching=true``): the
+    same block matching at full resolution first (dev bad-2 lower on all five sets, Middlebury
+    2006 8.25 -> 8.07 %, KITTI D1 2.19 -> 2.21; about 1.5 s more a 1080p frame). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K.
     """
@@ -235,8 +237,10 @@ class LearnedBackend:
         final_median: int = FINAL_MEDIAN,
         narrow_range: bool = True,
         block_matching: bool = True,
+        full_block_matching: bool = False,
     ) -> None:
         self.narrow_range, self.block_matching = narrow_range, block_matching
+        self.full_block_matching = full_block_matching
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = (
@@ -356,6 +360,7 @@ class LearnedBackend:
                 seeds=seeds,
                 match_range=None if search is None else (float(search[0]), float(search[1])),
                 prior=None if prior is None else astuple(prior.rows(y0, y1)),
+                full_match=self.full_block_matching and search is not None,
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
         if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover

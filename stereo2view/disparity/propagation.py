@@ -388,6 +388,7 @@ def propagate_views(
     engine: str = "numba",
     match_range: tuple[float, float] | None = None,
     prior: tuple[np.ndarray, np.ndarray] | None = None,
+    full_match: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both maps after ``half_rounds`` rounds at half resolution (``HALF_WINDOW`` boxes, moves of
     ``STEPS_HALF``; only the pixels whose value changed there take the new one, so the others keep
@@ -402,7 +403,10 @@ def propagate_views(
     census block matching at half resolution over that range (:func:`block_match`, both views,
     left-right checked, textured), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
     small structures the 1/4-scale network never held (skipped over ``MATCH_MAX_CANDIDATES``
-    half-resolution candidates or more: its time grows with the span). ``prior``: the previous
+    half-resolution candidates or more: its time grows with the span). ``full_match``: before
+    that, the same block matching at full resolution (5x5 px boxes) over ``match_range``, taken
+    where it matches better by ``MATCH_MARGIN``: sharper depth edges and thinner structures, at
+    about 1.5 s more a 1080p frame (opt-in). ``prior``: the previous
     frame's left- and right-referenced maps on this frame's pixels (NaN where none,
     :class:`stereo2view.temporal_prior.TemporalPrior`): last, each pixel keeps the prior's value
     unless its new one matches better by ``PRIOR_MARGIN`` bits a pixel (a hysteresis against
@@ -437,6 +441,13 @@ def propagate_views(
     half_sigs = _signatures(*half_greys) if half_greys is not None else None
     half_margins = (margins[0] // 2, margins[1] // 2)
     span = None if match_range is None else (math.floor(match_range[0] / 2), math.ceil(match_range[1] / 2))
+    if full_match and match_range is not None and full_sigs is not None:
+        lo, hi = math.floor(match_range[0]), math.ceil(match_range[1])
+        if hi - lo < 2 * MATCH_MAX_CANDIDATES:
+            m_l, m_r = _matched_seeds((left, right), full_sigs, lo, hi, margins)
+            m_l, m_r = np.where(np.isnan(m_l), d_l, m_l), np.where(np.isnan(m_r), d_r, m_r)
+            take_full = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)
+            d_l, d_r = _both(full_sigs, d_l, d_r, take_full, margins, (m_l, m_r))
     if (
         span is not None
         and span[1] - span[0] < MATCH_MAX_CANDIDATES

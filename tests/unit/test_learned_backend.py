@@ -245,3 +245,16 @@ def test_a_wider_search_range_gives_the_same_maps(backend):
     wide_plain = plain.estimate(pair, DisparityRange(-100, 100))
     changed = np.mean(np.abs(tight.left - wide_plain.left) > 0.01)
     assert changed > np.mean(np.abs(tight.left - wide.left) > 0.01)  # without the second pass
+
+
+def test_full_block_matching_is_an_option_through_the_cli_settings():
+    """``--model-option full_block_matching=true`` reaches the backend; off by default."""
+    from stereo2view.config import build_config
+
+    cfg = build_config(["a.png", "b.png"], {"model": "learned", "options": ["full_block_matching=true"]})
+    b = create_backend("learned", device="cpu", **cfg.disparity.options)
+    assert b.full_block_matching is True
+    assert create_backend("learned", device="cpu").full_block_matching is False
+    pair, gt = synthetic_pair(192, 96, DisparityRange(-12, 12), seed=5)
+    d = b.estimate(pair, DisparityRange(-16, 16))
+    assert np.isfinite(d.left).all() and np.abs(d.left - gt).mean() < 1.5

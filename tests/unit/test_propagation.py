@@ -231,3 +231,25 @@ def test_a_prior_is_kept_unless_the_new_value_clearly_matches_better():
     np.testing.assert_array_equal(free_r, new_r)
     with pytest.raises(ValueError, match="prior"):
         propagate_views(left, right, gt_l, gt_r, prior=(gt_l[:-1], gt_r))
+
+
+def test_full_resolution_block_matching_finds_a_bar_too_thin_for_half_resolution():
+    """A near bar 3 px wide: half-resolution boxes (10 px of the image) mix it with its background,
+    full-resolution ones (5 px) do not (``full_match``, opt-in)."""
+    rng = np.random.default_rng(10)
+    h, w, d_bg, d_fg, x0, x1 = 64, 192, 3, 14, 90, 93
+    tex_bg, tex_fg = rng.random((h, w + 32), dtype=np.float32), rng.random((h, w + 32), dtype=np.float32)
+    left = tex_bg[:, :w].copy()
+    left[:, x0:x1] = tex_fg[:, x0:x1]
+    xs = np.arange(w)
+    right = tex_bg[:, xs + d_bg]
+    bar = (xs + d_fg >= x0) & (xs + d_fg < x1)
+    right[:, bar] = tex_fg[:, (xs + d_fg)[bar]]
+    flat = np.full((h, w), float(d_bg), np.float32)
+    kw = {"half_rounds": 0, "full_rounds": 0, "match_range": (-8, 24)}
+    half, _ = propagate_views(left, right, flat, flat, **kw)
+    full, _ = propagate_views(left, right, flat, flat, full_match=True, **kw)
+    rows = slice(8, 56)
+    half_on, full_on = ((np.abs(d[rows, x0:x1] - d_fg) < 1).mean() for d in (half, full))
+    assert half_on < 0.3 and full_on > 0.7
+    assert (np.abs(full[rows, 20:70] - d_bg) < 1).mean() > 0.95  # the background stays
