@@ -102,8 +102,9 @@ def chained_estimates(backend, pairs, drange, flow: bool) -> list:
     with the temporal filter on; ``flow``: motion-compensated)."""
     chain, out = PriorChain(flow=flow), []
     for p in pairs:
-        out.append(backend.estimate(p, drange, prior=chain.prior(p)))
-        chain.update(p, out[-1])
+        disp, carry = backend.estimate_with_carry(p, drange, chain.prior(p))
+        out.append(disp)
+        chain.update(p, carry)
     return out
 
 

@@ -432,7 +432,8 @@ class _Loop:
         # with their disparities held 0.8 GB).
         self.warmup = warmup_frames(cfg)
         self.warmers: dict[int, TemporalFilter] = {}
-        # The previous frame's maps for a backend that takes them (the learned ones), with the
+        # The previous frame's maps for a backend that takes them (the learned ones: the
+        # ``temporal_prior`` attribute and ``estimate_with_carry``), with the
         # temporal filter only. The chain restarts at fixed positions, ``warmup`` frames before
         # each segment start, where every run that writes the segment starts reading.
         self.chain = (
@@ -511,8 +512,9 @@ class _Loop:
             disp = self.backend.estimate(pair, self.drange)
         else:
             restart = (p + self.warmup) % self.cfg.resume.segment_frames == 0 or self.chained != p - 1
-            disp = self.backend.estimate(pair, self.drange, prior=None if restart else self.chain.prior(pair))
-            self.chain.update(pair, disp)
+            prior = None if restart else self.chain.prior(pair)
+            disp, carry = self.backend.estimate_with_carry(pair, self.drange, prior)
+            self.chain.update(pair, carry)
             self.chained = p
         if self.tfilter is not None:
             n = self.cfg.resume.segment_frames

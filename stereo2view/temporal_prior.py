@@ -3,7 +3,11 @@
 A learned network regresses a new continuous value at every pixel of every frame, so sensor
 grain and moving objects nearby change its output at static scene points (twice sgbm's
 frame-to-frame change, whose integer-cost matching keeps most values). :class:`PriorChain`
-carries a backend's previous maps onto the new frame's pixels: motion-compensated with the
+carries the maps a backend hands on for the previous frame (the learned ones: after their
+propagation, before the occlusion fill and the median, so that those run once on each frame's
+maps; carried final maps were median-filtered again and again where held, which flattened
+slanted surfaces into cells over a few dozen frames) onto the new frame's pixels:
+motion-compensated with the
 temporal filter's dense flow (:func:`stereo2view.temporal.flow_to_previous`, left view's flow
 for both maps), unresampled where the unmoved previous image matches better (static content),
 and NaN where the image changed by more than ``change`` (grey, blurred, dilated 5x5), so a
@@ -26,7 +30,7 @@ import cv2
 import numpy as np
 
 from .temporal import flow_to_previous, local_residual, new_flow_estimator
-from .types import Disparity, StereoPair
+from .types import StereoPair
 
 __all__ = ["PRIOR_CHANGE", "PriorChain", "TemporalPrior"]
 
@@ -89,11 +93,13 @@ class PriorChain:
             self._greys = (pair, _grey(pair.left), _grey(pair.right))
         return self._greys[1], self._greys[2]
 
-    def update(self, pair: StereoPair, disp: Disparity) -> None:
-        """Keep ``pair``'s grey views and the maps estimated for it."""
-        if disp.shape != (pair.height, pair.width):
-            raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
-        self._prev = (*self._greys_of(pair), disp.left, disp.right)
+    def update(self, pair: StereoPair, carry: TemporalPrior) -> None:
+        """Keep ``pair``'s grey views and the maps the backend hands on for it (``carry``, on
+        ``pair``'s pixels: :meth:`LearnedBackend.estimate_with_carry
+        <stereo2view.disparity.learned.LearnedBackend.estimate_with_carry>`)."""
+        if carry.shape != (pair.height, pair.width):
+            raise ValueError(f"maps {carry.shape} do not match the pair {pair.height}x{pair.width}")
+        self._prev = (*self._greys_of(pair), carry.left, carry.right)
         self._greys = None
 
     def prior(self, pair: StereoPair) -> TemporalPrior | None:

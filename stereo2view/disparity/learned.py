@@ -340,8 +340,8 @@ class LearnedBackend:
         prior: TemporalPrior | None,
     ) -> dict[str, np.ndarray]:
         """Final input-scale maps of rows ``[y0, y1)``: network, propagation (with the ``prior``'s
-        hysteresis), occlusion fill, median and confidence (the numpy arrays ``estimate``
-        blends)."""
+        hysteresis; ``carry_*``: its maps), occlusion fill, median and confidence (the numpy arrays
+        ``estimate`` blends)."""
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
         if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
             g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
@@ -363,6 +363,9 @@ class LearnedBackend:
                 full_match=self.full_block_matching and search is not None,
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
+        # What the next frame's prior is made of: the maps before the fill and the median, so
+        # those run once on every frame's maps instead of again and again on held values.
+        run["carry_left"], run["carry_right"] = run["d_left"], run["d_right"]
         if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
             run["d_left"], run["d_right"] = fill_inconsistent(
                 run["d_left"], run["d_right"], self.lr_tol, *self.speckles, margins=margins
@@ -383,6 +386,14 @@ class LearnedBackend:
         """Both maps of ``pair`` over ``drange``. ``prior``: the previous frame's maps on this
         frame's pixels (:class:`~stereo2view.temporal_prior.PriorChain`, video only): each pixel
         keeps the prior's value unless its new one matches clearly better (needs propagation)."""
+        return self.estimate_with_carry(pair, drange, prior)[0]
+
+    def estimate_with_carry(
+        self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None = None
+    ) -> tuple[Disparity, TemporalPrior]:
+        """:meth:`estimate`, and the maps the next frame's prior is made of (``PriorChain.update``):
+        both maps after the propagation, before the occlusion fill and the median, on ``pair``'s
+        pixels."""
         drange.check_fits(pair.width)
         h, w = pair.height, pair.width
         if prior is not None and prior.shape != (h, w):
@@ -409,7 +420,8 @@ class LearnedBackend:
                 weight[y0:y1] += wy
             out = {k: v / weight for k, v in acc.items()}
         lo, hi = drange.dmin, drange.dmax
-        return Disparity(
+        carry = TemporalPrior(out["carry_left"], out["carry_right"])
+        disp = Disparity(
             left=np.clip(out["d_left"], lo, hi).astype(np.float32, copy=False),
             right=np.clip(out["d_right"], lo, hi).astype(np.float32, copy=False),
             confidence=out["r_left"].astype(np.float32, copy=False),
@@ -420,6 +432,7 @@ class LearnedBackend:
             backend=self.name,
             version=self.version,
         )
+        return disp, carry
 
 
 def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: int = 0) -> torch.Tensor:

@@ -78,13 +78,13 @@ MATCH_LR_TOL = 1.0  # half-resolution px
 # candidate costs about the same and winner-take-all lands on the range's ends (a CG clip's walls:
 # 9 % of the pixels moved, the views' left-right agreement 91.5 -> 89.3 %; gated, 91.4 %).
 MATCH_MIN_STD = 0.005
-# The previous frame's value (``propagate_views(prior=...)``, the previous final map) is kept
-# unless the new one matches better by 2 bits a window pixel (5x5, a block match's margin): a
-# learned map's sub-pixel and few-px changes between frames at a static point carry no
-# photometric evidence. Filtered flicker, px a frame (generated static / panning clips with grain,
-# the real clip at 1/4 and at full size; sgbm 0.049 / 0.049 / 0.0075 / 0.051): no prior 0.081 /
-# 0.081 / 0.0114 / 0.103; 1.5 bits 0.044 / 0.046 / 0.0041 / 0.064; 2 bits 0.041 / 0.038 / 0.0038
-# / 0.051 at +0.2 pp bad-2 on the moving clips; 3 bits 0.035 / 0.033 / 0.0035 / 0.036 at +0.7 pp.
+# The previous frame's value (``propagate_views(prior=...)``: its propagated map, before the fill
+# and the median) is kept unless the new one matches better by 2 bits a window pixel (5x5, a
+# block match's margin): a learned map's sub-pixel and few-px changes between frames at a static
+# point carry no photometric evidence. Filtered flicker, px a frame (generated 320x192 clips with
+# grain, four seeds, static / panning; the real clip at full size; sgbm 0.021 / 0.024 / 0.051):
+# no prior 0.039 / 0.042 / 0.103, 2 bits 0.011 / 0.016 / 0.025 at the same bad-2; 1.5 bits a
+# little more flicker (0.015 / 0.022 on three 48-frame clips against 0.012 / 0.020).
 PRIOR_MARGIN = 2.0
 MATCH_MAX_CANDIDATES = 256  # at half resolution (a span of 512 px): wider, no block matching (its time)
 

@@ -9,6 +9,7 @@ import numpy as np
 from stereo2view.config import build_config
 from stereo2view.pipeline import _Loop
 from stereo2view.temporal import TemporalFilter
+from stereo2view.temporal_prior import TemporalPrior
 from stereo2view.types import Disparity, DisparityRange, StereoPair
 
 H, W, N = 24, 32, 20
@@ -82,12 +83,12 @@ class _StickyBackend(_NoisyBackend):
     def __init__(self) -> None:
         self.priors: list[int] = []  # the frames estimated with a prior
 
-    def estimate(self, pair, drange, prior=None) -> Disparity:
+    def estimate_with_carry(self, pair, drange, prior=None) -> tuple[Disparity, TemporalPrior]:
         d = super().estimate(pair, drange)
-        if prior is None:
-            return d
-        self.priors.append(pair.index)
-        return replace(d, left=0.5 * (d.left + prior.left), right=0.5 * (d.right + prior.right))
+        if prior is not None:
+            self.priors.append(pair.index)
+            d = replace(d, left=0.5 * (d.left + prior.left), right=0.5 * (d.right + prior.right))
+        return d, TemporalPrior(d.left, d.right)
 
 
 def test_the_prior_chain_restarts_where_every_run_of_a_segment_starts_reading():

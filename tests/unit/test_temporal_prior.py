@@ -9,15 +9,10 @@ import pytest
 from stereo2view.disparity.base import create_backend
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.temporal_prior import PriorChain, TemporalPrior
-from stereo2view.types import Disparity, DisparityRange, StereoPair
+from stereo2view.types import DisparityRange, StereoPair
 
 H, W = 96, 160
 RANGE = DisparityRange(-16, 16)
-
-
-def _disp(left: np.ndarray, right: np.ndarray) -> Disparity:
-    one = np.ones(left.shape, np.float32)
-    return Disparity(left, right, one, one > 0, one, one > 0, RANGE, "test")
 
 
 def _texture(seed: int = 0, w: int = W) -> np.ndarray:
@@ -32,7 +27,7 @@ def test_a_static_frame_gets_the_previous_maps_unresampled():
     d_l = np.linspace(-5, 5, W, dtype=np.float32)[None].repeat(H, 0)
     chain = PriorChain()
     assert chain.prior(StereoPair(img, img, index=0)) is None  # no previous frame yet
-    chain.update(StereoPair(img, img, index=0), _disp(d_l, d_l + 1))
+    chain.update(StereoPair(img, img, index=0), TemporalPrior(d_l, d_l + 1))
     prior = chain.prior(StereoPair(img, img, index=1))
     assert isinstance(prior, TemporalPrior) and prior.shape == (H, W)
     np.testing.assert_array_equal(prior.left, d_l)
@@ -48,7 +43,8 @@ def test_a_pan_carries_the_maps_with_the_scene_and_changed_pixels_get_none():
     d_wide = np.broadcast_to(0.05 * xs, (H, W + 8)).astype(np.float32)  # moves with the scene
     chain = PriorChain()
     chain.update(
-        StereoPair(prev, prev, index=0), _disp(d_wide[:, 4 : W + 4].copy(), d_wide[:, 4 : W + 4].copy())
+        StereoPair(prev, prev, index=0),
+        TemporalPrior(d_wide[:, 4 : W + 4].copy(), d_wide[:, 4 : W + 4].copy()),
     )
     changed = cur.copy()
     changed[30:60, 60:100] = 1.0  # something new (white) appears
@@ -63,17 +59,18 @@ def test_a_pan_carries_the_maps_with_the_scene_and_changed_pixels_get_none():
 def test_checks():
     img = _texture()
     chain = PriorChain()
-    with pytest.raises(ValueError, match="does not match"):
+    with pytest.raises(ValueError, match="do not match"):
         chain.update(
             StereoPair(img, img, index=0),
-            _disp(np.zeros((H, W - 1), np.float32), np.zeros((H, W - 1), np.float32)),
+            TemporalPrior(np.zeros((H, W - 1), np.float32), np.zeros((H, W - 1), np.float32)),
         )
     with pytest.raises(ValueError, match="alike"):
         TemporalPrior(np.zeros((H, W), np.float32), np.zeros((H, W + 1), np.float32))
     with pytest.raises(ValueError, match="change"):
         PriorChain(change=0)
     chain.update(
-        StereoPair(img, img, index=0), _disp(np.zeros((H, W), np.float32), np.zeros((H, W), np.float32))
+        StereoPair(img, img, index=0),
+        TemporalPrior(np.zeros((H, W), np.float32), np.zeros((H, W), np.float32)),
     )
     small = img[:-8]
     assert chain.prior(StereoPair(small, small, index=1)) is None  # another size: no prior
@@ -95,9 +92,9 @@ def test_learned_maps_move_less_between_noisy_frames_with_the_prior():
         return StereoPair(l, r, index=i)
 
     a, b = grainy(0), grainy(1)
-    first = backend.estimate(a, RANGE)
+    first, carry = backend.estimate_with_carry(a, RANGE)
     chain = PriorChain()
-    chain.update(a, first)
+    chain.update(a, carry)
     prior = chain.prior(b)
     assert prior is not None
     free, held = backend.estimate(b, RANGE), backend.estimate(b, RANGE, prior=prior)
@@ -115,10 +112,10 @@ def test_without_flow_the_maps_stay_and_what_moved_gets_none():
     prev, cur = wide[:, 4 : W + 4], wide[:, 0:W]
     d = np.full((H, W), 3.0, np.float32)
     chain = PriorChain(flow=False)
-    chain.update(StereoPair(prev, prev, index=0), _disp(d, d))
+    chain.update(StereoPair(prev, prev, index=0), TemporalPrior(d, d))
     prior = chain.prior(StereoPair(cur, cur, index=1))
     assert prior is not None and np.isnan(prior.left).mean() > 0.9  # the pan changed the image
-    chain.update(StereoPair(cur, cur, index=1), _disp(d, d))
+    chain.update(StereoPair(cur, cur, index=1), TemporalPrior(d, d))
     prior = chain.prior(StereoPair(cur, cur, index=2))
     assert prior is not None and np.array_equal(prior.left, d)
 
