@@ -71,7 +71,8 @@ def _grey(img: np.ndarray) -> np.ndarray:
 
 class PriorChain:
     """Feed it every frame in order: ``prior = chain.prior(pair)`` (``None`` for the first frame
-    or after :meth:`reset`), estimate with it, then ``chain.update(pair, disp)``. Holds the
+    or after :meth:`reset`), ``disp, carry = backend.estimate_with_carry(pair, drange, prior)``,
+    then ``chain.update(pair, carry)``. Holds the
     previous frame's two grey views and two maps (32 MB at 1080p). ``flow=False``: no motion
     compensation (the maps stay where they were; the change test drops what moved)."""
 
