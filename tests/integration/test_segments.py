@@ -134,3 +134,23 @@ def test_disk_full_leaves_nothing_half_written_and_resume_finishes(clip, tmp_pat
     monkeypatch.setattr(video_io.VideoWriter, "write", real)  # space freed
     result = run(_cfg(clip, out, resume=True))
     assert result.kept == 2 * SEG and _probe(out)["frames"] == FRAMES
+
+
+def test_learned_segment_jobs_equal_one_run(clip, tmp_path):
+    """With ``--model learned`` each frame also takes the previous frame's maps as a prior; the
+    chain restarts where every job of a segment starts reading (memory 2: 4 frames before each
+    segment start, inside the segment before), so a ``--segment`` job writes the disparity EXRs
+    one run writes, bit for bit (and they differ without the prior)."""
+    args = [*RANGE, "--model", "learned", "--segment-frames", str(SEG), "--temporal-memory", "2"]
+    args += ["--export", "disparity"]
+    ref, split, plain = tmp_path / "ref", tmp_path / "split", tmp_path / "plain"
+    r = run_cli(clip, *args, "--frames", 2 * SEG, "-o", ref, "-q", timeout=600)
+    assert r.rc == 0, r.stderr
+    r = run_cli(clip, *args, "--frames", 2 * SEG, "-o", split, "--segment", "2/2", "-q", timeout=600)
+    assert r.rc == 0, r.stderr
+    r = run_cli(clip, *args, "--frames", 2 * SEG, "--no-temporal-prior", "-o", plain, "-q", timeout=600)
+    assert r.rc == 0, r.stderr
+    a, b, c = (_exr_pixels(next(p for p in d.rglob("*.exr")).parent) for d in (ref, split, plain))
+    assert len(a) == 2 * SEG and len(b) == SEG and set(b) <= set(a)
+    assert all(np.array_equal(a[k], b[k]) for k in b)
+    assert not all(np.array_equal(a[k], c[k]) for k in b)
