@@ -44,7 +44,14 @@ from .types import Disparity, StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TemporalFilter", "flow_to_previous", "intensity_change", "local_residual", "new_flow_estimator"]
+__all__ = [
+    "TemporalFilter",
+    "flow_to_previous",
+    "intensity_change",
+    "local_residual",
+    "mean_grey",
+    "new_flow_estimator",
+]
 
 _CONF_FLOOR = np.float32(0.05)
 _DILATE = np.ones((5, 5), np.uint8)
@@ -60,9 +67,9 @@ def _grey(img: np.ndarray, blur: float) -> np.ndarray:
 def _absdiff_max(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(H, W)`` largest channel of ``|a - b|`` for ``(H, W, 3)`` float32 images (an element-wise
     maximum of the channel views: 5x faster at 1080p than ``cv2.split`` and ``cv2.max``, and
-    numpy's ``max(axis=2)`` is slower still)."""
+    numpy's ``max(axis=2)`` is slower still); ``|a - b|`` itself for ``(H, W)`` grey images."""
     d = cv2.absdiff(a, b)
-    return np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2])
+    return d if d.ndim == 2 else np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2])
 
 
 def _change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -70,18 +77,20 @@ def _change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return cv2.dilate(_absdiff_max(a, b), _DILATE)
 
 
-def _residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(H, W)`` local (7x7 box) mean of the per-pixel largest channel change ``|a - b|``."""
+def local_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(H, W)`` local (7x7 box) mean of the per-pixel largest channel change ``|a - b|``
+    (``(H, W, 3)`` or ``(H, W)`` images)."""
     return cv2.blur(_absdiff_max(a, b), (7, 7))
 
 
-def _mean_grey(img: np.ndarray) -> np.ndarray:
+def mean_grey(img: np.ndarray) -> np.ndarray:
     """``(H, W)`` float32 mean of the three channels."""
     return cv2.transform(img, np.full((1, 3), 1.0 / 3.0, np.float32))
 
 
 def intensity_change(prev: np.ndarray, cur: np.ndarray, blur: float = 1.0) -> np.ndarray:
-    """``(H, W)`` largest per-channel change of two blurred ``(H, W, 3)`` images, dilated 5x5."""
+    """``(H, W)`` largest per-channel change of two blurred ``(H, W, 3)`` (or grey ``(H, W)``)
+    images, dilated 5x5; ``blur = 0``: as they are."""
     return _change(_grey(cur, blur), _grey(prev, blur))
 
 
@@ -110,11 +119,6 @@ def flow_to_previous(dis: Any, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
         f = cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(w / small[0])
     xx, yy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     return np.dstack([xx + f[..., 0], yy + f[..., 1]])
-
-
-def local_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(H, W)`` local (7x7 box) mean of ``|a - b|`` (largest channel for ``(H, W, 3)`` images)."""
-    return _residual(a, b) if a.ndim == 3 else cv2.blur(cv2.absdiff(a, b), (7, 7))
 
 
 class _Side:
@@ -156,8 +160,8 @@ class _Side:
             if cfg.flow_select:
                 # Per pixel, the history that matches the new image better: motion-compensated or
                 # as it was (static content keeps its unresampled history; flow noise cannot blur it).
-                r0 = _residual(grey, g_prev)
-                rf = _residual(grey, g_f)
+                r0 = local_residual(grey, g_prev)
+                rf = local_residual(grey, g_f)
                 keep = (rf * np.float32(cfg.flow_select) >= r0).view(np.uint8)
                 # The warped arrays are this frame's own: the history as it was goes into them
                 # where it matches better (the previous state is never written).
@@ -210,7 +214,7 @@ class TemporalFilter:
             raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
         cfg = self.cfg
         gl, gr = _grey(pair.left, cfg.blur), _grey(pair.right, cfg.blur)
-        cur_grey = _mean_grey(pair.left)
+        cur_grey = mean_grey(pair.left)
         flow = self._flow(cur_grey)
         cut = False
         warped = None

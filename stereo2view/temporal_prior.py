@@ -29,7 +29,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .temporal import flow_to_previous, local_residual, new_flow_estimator
+from .temporal import flow_to_previous, intensity_change, local_residual, mean_grey, new_flow_estimator
 from .types import StereoPair
 
 __all__ = ["PRIOR_CHANGE", "PriorChain", "TemporalPrior"]
@@ -39,7 +39,6 @@ __all__ = ["PRIOR_CHANGE", "PriorChain", "TemporalPrior"]
 # stays well under it).
 PRIOR_CHANGE = 0.06
 _SELECT = 1.5  # the unmoved previous image is kept where its residual < 1.5x the moved one's
-_DILATE = np.ones((5, 5), np.uint8)
 
 
 @dataclass(frozen=True)
@@ -65,8 +64,7 @@ class TemporalPrior:
 
 def _grey(img: np.ndarray) -> np.ndarray:
     """``(H, W)`` float32 mean of the channels, blurred with sigma 1 px (the change test's)."""
-    g = cv2.transform(np.ascontiguousarray(img, np.float32), np.full((1, 3), 1.0 / 3.0, np.float32))
-    return cv2.GaussianBlur(g, (0, 0), 1.0)
+    return cv2.GaussianBlur(mean_grey(np.ascontiguousarray(img, np.float32)), (0, 0), 1.0)
 
 
 class PriorChain:
@@ -129,7 +127,7 @@ class PriorChain:
                 )
                 cv2.copyTo(g0, unmoved, g_f)
                 cv2.copyTo(d0, unmoved, d_f)
-            changed = cv2.dilate(cv2.absdiff(g, g_f), _DILATE) > self.change
+            changed = intensity_change(g_f, g, blur=0.0) > self.change
             d_f[changed] = np.nan
             maps.append(d_f)
         return TemporalPrior(maps[0], maps[1])

@@ -217,7 +217,7 @@ class LearnedBackend:
     """
 
     name = "learned"
-    temporal_prior = True  # estimate() takes the previous frame's maps (``prior``)
+    temporal_prior = True  # estimate_with_carry(): the previous frame's maps in, this frame's out
 
     def __init__(
         self,

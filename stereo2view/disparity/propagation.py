@@ -376,6 +376,26 @@ def _both(
         return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
 
 
+def _or_own(m: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``m`` with ``d``'s value where ``m`` is NaN (no candidate there: the own value, which
+    cannot win)."""
+    return np.where(np.isnan(m), d, m).astype(np.float32, copy=False)
+
+
+def _take_matches(
+    sigs: _Signatures,
+    d_l: np.ndarray,
+    d_r: np.ndarray,
+    matched: tuple[np.ndarray, np.ndarray],
+    margins: tuple[int, int],
+    engine: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both maps where each pixel takes its block-matching value (``matched``, at the maps'
+    resolution, NaN where none) if that matches better by ``MATCH_MARGIN`` bits a pixel."""
+    take = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)
+    return _both(sigs, d_l, d_r, take, margins, (_or_own(matched[0], d_l), _or_own(matched[1], d_r)))
+
+
 def propagate_views(
     left: np.ndarray,
     right: np.ndarray,
@@ -444,10 +464,8 @@ def propagate_views(
     if full_match and match_range is not None and full_sigs is not None:
         lo, hi = math.floor(match_range[0]), math.ceil(match_range[1])
         if hi - lo < 2 * MATCH_MAX_CANDIDATES:
-            m_l, m_r = _matched_seeds((left, right), full_sigs, lo, hi, margins)
-            m_l, m_r = np.where(np.isnan(m_l), d_l, m_l), np.where(np.isnan(m_r), d_r, m_r)
-            take_full = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)
-            d_l, d_r = _both(full_sigs, d_l, d_r, take_full, margins, (m_l, m_r))
+            matched = _matched_seeds((left, right), full_sigs, lo, hi, margins)
+            d_l, d_r = _take_matches(full_sigs, d_l, d_r, matched, margins, engine)
     if (
         span is not None
         and span[1] - span[0] < MATCH_MAX_CANDIDATES
@@ -456,10 +474,7 @@ def propagate_views(
         and full_sigs is not None
     ):
         m_l, m_r = (up(2 * m) for m in _matched_seeds(half_greys, half_sigs, *span, half_margins))
-        # no seed where the views disagree: the map's own value, which cannot win
-        m_l, m_r = np.where(np.isnan(m_l), d_l, m_l), np.where(np.isnan(m_r), d_r, m_r)
-        take_matches = partial(adopt, window=SEED_WINDOW, margin=MATCH_MARGIN, engine=engine)
-        d_l, d_r = _both(full_sigs, d_l, d_r, take_matches, margins, (m_l, m_r))
+        d_l, d_r = _take_matches(full_sigs, d_l, d_r, (m_l, m_r), margins, engine)
     if seeds is not None and full_sigs is not None:
         take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN, engine=engine)
         d_l, d_r = _both(full_sigs, d_l, d_r, take_seeds, margins, seeds)
@@ -489,9 +504,7 @@ def propagate_views(
         d_l, d_r = _both(full_sigs, d_l, d_r, at_full, margins)
     if prior is not None and full_sigs is not None:
         # the prior is the own value (its NaNs the new one) and the new map the candidate
-        own_l, own_r = (
-            np.where(np.isnan(p), d, p).astype(np.float32) for p, d in zip(prior, (d_l, d_r), strict=True)
-        )
+        own_l, own_r = _or_own(prior[0], d_l), _or_own(prior[1], d_r)
         take_new = partial(adopt, window=SEED_WINDOW, margin=PRIOR_MARGIN, engine=engine)
         d_l, d_r = _both(full_sigs, own_l, own_r, take_new, margins, (d_l, d_r))
     return d_l, d_r

@@ -28,6 +28,23 @@ def _scene(h=64, w=160, d_bg=2, d_fg=10, x0=60, x1=100, seed=0):
     return left, right, d_l, d_r
 
 
+BAR_BG, BAR_FG = 3, 14  # px: the background's and the near bar's disparity in _bar_scene
+
+
+def _bar_scene(seed: int, x0: int, x1: int, h: int = 64, w: int = 192):
+    """Grey views of a textured background at ``BAR_BG`` px with a textured near bar at ``BAR_FG``
+    px in columns ``x0:x1`` of the left view (all rows), and a flat map of the background's value."""
+    rng = np.random.default_rng(seed)
+    tex_bg, tex_fg = rng.random((h, w + 32), dtype=np.float32), rng.random((h, w + 32), dtype=np.float32)
+    left = tex_bg[:, :w].copy()
+    left[:, x0:x1] = tex_fg[:, x0:x1]
+    xs = np.arange(w)
+    right = tex_bg[:, xs + BAR_BG]
+    bar = (xs + BAR_FG >= x0) & (xs + BAR_FG < x1)
+    right[:, bar] = tex_fg[:, (xs + BAR_FG)[bar]]
+    return left, right, np.full((h, w), float(BAR_BG), np.float32)
+
+
 def test_census_bits():
     img = np.zeros((5, 5), np.float32)
     assert census(img)[2, 2] == 0  # nothing brighter than the centre
@@ -181,22 +198,14 @@ def test_block_matching_finds_the_scene_in_both_views():
 def test_block_matching_seeds_bring_back_a_structure_the_maps_lack():
     """A near bar 6 px wide that neither input map holds (a 1/4-scale network smooths it away,
     and no neighbour has its value): the half-resolution block matching over the range finds it."""
-    rng = np.random.default_rng(8)
-    h, w, d_bg, d_fg, x0, x1 = 64, 192, 3, 14, 90, 96
-    tex_bg, tex_fg = rng.random((h, w + 32), dtype=np.float32), rng.random((h, w + 32), dtype=np.float32)
-    left = tex_bg[:, :w].copy()
-    left[:, x0:x1] = tex_fg[:, x0:x1]
-    xs = np.arange(w)
-    right = tex_bg[:, xs + d_bg]
-    bar = (xs + d_fg >= x0) & (xs + d_fg < x1)
-    right[:, bar] = tex_fg[:, (xs + d_fg)[bar]]
-    flat = np.full((h, w), float(d_bg), np.float32)
+    x0, x1 = 90, 96
+    left, right, flat = _bar_scene(8, x0, x1)
     without, _ = propagate_views(left, right, flat, flat)
     with_bm, _ = propagate_views(left, right, flat, flat, match_range=(-8, 24))
     rows = slice(8, 56)
-    assert (np.abs(without[rows, x0 + 1 : x1 - 1] - d_fg) < 1).mean() < 0.1
-    assert (np.abs(with_bm[rows, x0 + 1 : x1 - 1] - d_fg) < 1).mean() > 0.8
-    assert (np.abs(with_bm[rows, 20:70] - d_bg) < 1).mean() > 0.95  # the background stays
+    assert (np.abs(without[rows, x0 + 1 : x1 - 1] - BAR_FG) < 1).mean() < 0.1
+    assert (np.abs(with_bm[rows, x0 + 1 : x1 - 1] - BAR_FG) < 1).mean() > 0.8
+    assert (np.abs(with_bm[rows, 20:70] - BAR_BG) < 1).mean() > 0.95  # the background stays
 
 
 def test_block_matching_leaves_flat_areas_alone():
@@ -236,20 +245,12 @@ def test_a_prior_is_kept_unless_the_new_value_clearly_matches_better():
 def test_full_resolution_block_matching_finds_a_bar_too_thin_for_half_resolution():
     """A near bar 3 px wide: half-resolution boxes (10 px of the image) mix it with its background,
     full-resolution ones (5 px) do not (``full_match``, opt-in)."""
-    rng = np.random.default_rng(10)
-    h, w, d_bg, d_fg, x0, x1 = 64, 192, 3, 14, 90, 93
-    tex_bg, tex_fg = rng.random((h, w + 32), dtype=np.float32), rng.random((h, w + 32), dtype=np.float32)
-    left = tex_bg[:, :w].copy()
-    left[:, x0:x1] = tex_fg[:, x0:x1]
-    xs = np.arange(w)
-    right = tex_bg[:, xs + d_bg]
-    bar = (xs + d_fg >= x0) & (xs + d_fg < x1)
-    right[:, bar] = tex_fg[:, (xs + d_fg)[bar]]
-    flat = np.full((h, w), float(d_bg), np.float32)
+    x0, x1 = 90, 93
+    left, right, flat = _bar_scene(10, x0, x1)
     kw = {"half_rounds": 0, "full_rounds": 0, "match_range": (-8, 24)}
     half, _ = propagate_views(left, right, flat, flat, **kw)
     full, _ = propagate_views(left, right, flat, flat, full_match=True, **kw)
     rows = slice(8, 56)
-    half_on, full_on = ((np.abs(d[rows, x0:x1] - d_fg) < 1).mean() for d in (half, full))
+    half_on, full_on = ((np.abs(d[rows, x0:x1] - BAR_FG) < 1).mean() for d in (half, full))
     assert half_on < 0.3 and full_on > 0.7
-    assert (np.abs(full[rows, 20:70] - d_bg) < 1).mean() > 0.95  # the background stays
+    assert (np.abs(full[rows, 20:70] - BAR_BG) < 1).mean() > 0.95  # the background stays

@@ -22,6 +22,19 @@ def _texture(seed: int = 0, w: int = W) -> np.ndarray:
     return cv2.GaussianBlur(rng.random((H, w, 3)).astype(np.float32), (0, 0), 1.5)
 
 
+def _grainy(pair: StereoPair, rng: np.random.Generator) -> tuple[StereoPair, StereoPair]:
+    """Two frames of ``pair``'s static scene, each under its own sensor grain (sigma 0.015)."""
+
+    def frame(i: int) -> StereoPair:
+        l, r = (
+            np.clip(x + rng.normal(0, 0.015, x.shape), 0, 1).astype(np.float32)
+            for x in (pair.left, pair.right)
+        )
+        return StereoPair(l, r, index=i)
+
+    return frame(0), frame(1)
+
+
 def test_a_static_frame_gets_the_previous_maps_unresampled():
     img = _texture()
     d_l = np.linspace(-5, 5, W, dtype=np.float32)[None].repeat(H, 0)
@@ -82,16 +95,7 @@ def test_learned_maps_move_less_between_noisy_frames_with_the_prior():
     and no less accurate."""
     backend = create_backend("learned", device="cpu")
     pair, gt = synthetic_pair(256, 128, DisparityRange(-12, 12), seed=2)
-    rng = np.random.default_rng(0)
-
-    def grainy(i: int) -> StereoPair:
-        l, r = (
-            np.clip(x + rng.normal(0, 0.015, x.shape), 0, 1).astype(np.float32)
-            for x in (pair.left, pair.right)
-        )
-        return StereoPair(l, r, index=i)
-
-    a, b = grainy(0), grainy(1)
+    a, b = _grainy(pair, np.random.default_rng(0))
     first, carry = backend.estimate_with_carry(a, RANGE)
     chain = PriorChain()
     chain.update(a, carry)
@@ -125,17 +129,7 @@ def test_a_prior_reaches_every_row_strip():
     maps move less with the prior in the top, middle and bottom rows alike."""
     backend = create_backend("learned", device="cpu", max_pixels=256 * 64, overlap=16)
     pair, _ = synthetic_pair(256, 160, DisparityRange(-12, 12), seed=3)
-    rng = np.random.default_rng(1)
-    a, b = (
-        StereoPair(
-            *(
-                np.clip(x + rng.normal(0, 0.015, x.shape), 0, 1).astype(np.float32)
-                for x in (pair.left, pair.right)
-            ),
-            index=i,
-        )
-        for i in range(2)
-    )
+    a, b = _grainy(pair, np.random.default_rng(1))
     first = backend.estimate(a, RANGE)
     free = backend.estimate(b, RANGE)
     held = backend.estimate(b, RANGE, prior=TemporalPrior(first.left, first.right))
