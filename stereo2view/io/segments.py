@@ -156,7 +156,10 @@ class SegmentedVideo:
                     discard(stale)
             log.info("%s: resuming, %s kept", self.path.name, plural(len(self.segments), "complete segment"))
         else:
-            if self.dir.exists():
+            # Shared: another writer may be creating this folder right now (whoever starts the
+            # writers cleared it, see stereo2view.executor._fresh_outputs); removing it here
+            # would delete that writer's manifest under it.
+            if self.dir.exists() and not shared:
                 shutil.rmtree(self.dir, ignore_errors=True)
             try:
                 self.dir.mkdir(parents=True, exist_ok=True)

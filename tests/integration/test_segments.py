@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import errno
 import json
+from fractions import Fraction
 from pathlib import Path
 from threading import Event
 
@@ -18,6 +19,8 @@ from test_resume import _packets, _probe
 from stereo2view.config import build_config
 from stereo2view.errors import Cancelled, OutputError
 from stereo2view.io import video as video_io
+from stereo2view.io.segments import MANIFEST, SegmentedVideo, parts_dir
+from stereo2view.io.source import SourceInfo
 from stereo2view.pipeline import block_segments, run
 from stereo2view.samples import write_sbs_video
 
@@ -154,3 +157,19 @@ def test_learned_segment_jobs_equal_one_run(clip, tmp_path):
     assert len(a) == 2 * SEG and len(b) == SEG and set(b) <= set(a)
     assert all(np.array_equal(a[k], b[k]) for k in b)
     assert not all(np.array_equal(a[k], c[k]) for k in b)
+
+
+def test_shared_writer_leaves_a_starting_writers_folder_alone(tmp_path):
+    """Writers sharing an output (Ray workers, --segment jobs) may start at the same moment, when
+    the parts folder holds only another writer's half-written manifest: the folder and that file
+    stay (removing the folder failed that writer's manifest write, CI of stop 21)."""
+    out = tmp_path / "out.mp4"
+    other = parts_dir(out) / f".manifest.{99999}.part.json"  # the other writer's temporary name
+    other.parent.mkdir(parents=True)
+    other.write_text("{}")
+    info = SourceInfo("video", 64, 48, Fraction(24), 16, None, False, np.dtype(np.uint8), None, None, "clip")
+    SegmentedVideo(out, info, (64, 48), SEG, "abc", resume=False, shared=True)
+    assert other.is_file()
+    assert json.loads((parts_dir(out) / MANIFEST).read_text())["settings"] == "abc"
+    SegmentedVideo(out, info, (64, 48), SEG, "abc", resume=False)  # alone: a fresh folder
+    assert not other.exists()
