@@ -8,8 +8,8 @@ Prints JSON:
   with its convex upsampling (both views, one batch), the local-cost refinement (the difference
   with it switched off), the census propagation (with the stage-1 seeds; also with its numpy
   reference choice step, same output, as the baseline of the compiled one), the occlusion fill
-  with the final median, and the whole ``LearnedBackend.estimate`` (strips, clamps, masks), best
-  of ``--repeat``;
+  with the final median, the colour-guided median at depth edges, and the whole
+  ``LearnedBackend.estimate`` (strips, clamps, masks), best of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
   bf16 2048^3 matmuls) and ``floor_s``: the time the FLOPs imply at that rate;
@@ -34,6 +34,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from stereo2view.disparity.base import create_backend
+from stereo2view.disparity.edge_median import edge_weighted_median_views
 from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import propagate_views
@@ -108,6 +109,8 @@ def main() -> None:
             ],
             a.repeat,
         )
+        f_l, f_r = (m.numpy() for m in fill_inconsistent(d_l[:h, :w], d_r[:h, :w], be.lr_tol, *be.speckles))
+        t_edge = _best(lambda: edge_weighted_median_views(f_l, f_r, pair.left, pair.right), a.repeat)
         g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
         n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
         seeds = tuple(upsample_to_input(r, h, w)[0][0].float().numpy() for r in (reg_l, reg_r))
@@ -149,6 +152,7 @@ def main() -> None:
             "propagation_both": round(t_prop, 3),
             "propagation_both_numpy_reference": round(t_prop_np, 3),
             "occlusion_fill_and_median_both": round(t_fill, 3),
+            "edge_median_both": round(t_edge, 3),
             "backend_estimate": round(t_all, 3),
         },
         "gflop": {k: round(v, 2) for k, v in gflop.items()},

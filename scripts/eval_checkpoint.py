@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from stereo2view.disparity.learned import FINAL_MEDIAN
+from stereo2view.disparity.learned import EDGE_MEDIAN, FINAL_MEDIAN
 from stereo2view.evaluation.disparity_eval import evaluate_disparity
 
 DEFAULT_SETS = ("middlebury2006", "middlebury2003", "motorcycle", "middlebury2014q", "kitti2015")
@@ -48,6 +48,13 @@ def main() -> None:
         default=FINAL_MEDIAN,
         help="median over the final maps (0: off)",
     )
+    ap.add_argument(
+        "--edge-median",
+        type=int,
+        default=EDGE_MEDIAN,
+        metavar="RADIUS",
+        help="window radius of the colour-guided weighted median at depth edges (0: off)",
+    )
     args = ap.parse_args()
     import torch
 
@@ -69,6 +76,7 @@ def main() -> None:
                 "occlusion_fill": not args.no_occlusion_fill,
                 "propagation": tuple(args.propagation),
                 "final_median": args.final_median,
+                "edge_median": args.edge_median,
             }
         },
     )
@@ -85,6 +93,7 @@ def main() -> None:
         "occlusion_fill": not args.no_occlusion_fill,
         "propagation": args.propagation,
         "final_median": args.final_median,
+        "edge_median": args.edge_median,
         "refine": bool(ck["config"].get("completion", {}).get("refine")) and not args.no_refine,
         "seconds": round(time.time() - t, 1),
         "results": rows,

@@ -29,6 +29,7 @@ from ..temporal_prior import TemporalPrior
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .borders import flat_margin
+from .edge_median import edge_weighted_median_views
 from .model.completion import fill_background_torch
 from .model.full import semi_dense_masks
 from .model.semidense import (
@@ -50,6 +51,10 @@ log = logging.getLogger(__name__)
 # scenes it lowered bad-2 on all five sets (M2006 9.77 -> 9.54 %) and the flicker of correct
 # pixels on the panning clip (0.33 -> 0.27 px).
 FINAL_MEDIAN = 5
+# Window radius of the colour-guided weighted median at depth edges after it (``edge_median.py``):
+# on the dev scenes 3 lowered bad-2 on the four Middlebury sets (M2006 8.25 -> 7.92 %), left
+# KITTI as it was and raised the views a little; wider windows round off thin structures.
+EDGE_MEDIAN = 3
 
 
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
@@ -198,7 +203,10 @@ class LearnedBackend:
     their surroundings by more than ``speckle_range`` px: isolated wrong matches), take the
     background fill of the others, as sgbm's do (the same speckle defaults). Last, a
     ``final_median`` median over both whole maps (0 or 1: none): it removes the isolated
-    one-pixel choices of the propagation that flicker from frame to frame. The confidence is
+    one-pixel choices of the propagation that flicker from frame to frame. Then, with
+    ``edge_median`` = a window radius (0: off), the colour-guided weighted median at the maps'
+    depth edges (:mod:`.edge_median`): the fattened or ragged rim of a near object moves onto
+    its colour edge (dev bad-2 8.25 -> 7.92 % on Middlebury 2006). The confidence is
     :func:`confidence_from_lr_torch` of the final maps. ``narrow_range``: after the
     correlation over the asked range, a second pass over the candidates the scene uses
     (:func:`support_range` of the left-right checked values), so that a search range far wider
@@ -238,9 +246,13 @@ class LearnedBackend:
         narrow_range: bool = True,
         block_matching: bool = True,
         full_block_matching: bool = False,
+        edge_median: int = EDGE_MEDIAN,
     ) -> None:
         self.narrow_range, self.block_matching = narrow_range, block_matching
         self.full_block_matching = full_block_matching
+        if edge_median < 0:
+            raise ValueError(f"edge_median must be a window radius >= 0, got {edge_median}")
+        self.edge_median = int(edge_median)
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = (
@@ -374,6 +386,15 @@ class LearnedBackend:
             run["d_left"], run["d_right"] = (
                 median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
             )
+        if self.edge_median:  # local: the strips' shared rows cover its window
+            maps = edge_weighted_median_views(
+                run["d_left"].cpu().numpy(),
+                run["d_right"].cpu().numpy(),
+                pair.left[y0:y1],
+                pair.right[y0:y1],
+                self.edge_median,
+            )
+            run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
         # The confidence describes the final maps: r times their left-right agreement.
         run["r_left"], run["r_right"] = confidence_from_lr_torch(
             run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins

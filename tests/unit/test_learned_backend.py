@@ -163,7 +163,7 @@ def test_sgbm_complete_keeps_sgbm_checked_values():
     drange = DisparityRange(-16, 16)
     pair, _ = synthetic_pair(192, 96, drange, seed=5)
     sg = SGBMBackend().estimate(pair, drange)
-    kw = dict(device="cpu", propagation=(0, 0), occlusion_fill=False, final_median=0)
+    kw = dict(device="cpu", propagation=(0, 0), occlusion_fill=False, final_median=0, edge_median=0)
     kept = create_backend("sgbm-complete", **kw).estimate(pair, drange)
     assert 0.2 < sg.valid.mean() < 1.0  # holes for the completion to fill
     np.testing.assert_array_equal(kept.left[sg.valid], sg.left[sg.valid])
@@ -258,3 +258,31 @@ def test_full_block_matching_is_an_option_through_the_cli_settings():
     pair, gt = synthetic_pair(192, 96, DisparityRange(-12, 12), seed=5)
     d = b.estimate(pair, DisparityRange(-16, 16))
     assert np.isfinite(d.left).all() and np.abs(d.left - gt).mean() < 1.5
+
+
+def test_edge_median_moves_a_fattened_rim_onto_the_colour_edge(backend, monkeypatch):
+    """The last map step (default radius 3, ``--model-option edge_median=0``: off): an object's
+    1 px rim goes back to the background where the image says so."""
+    import torch
+
+    from stereo2view.types import StereoPair
+
+    h, w = 32, 64
+    img = np.full((h, w, 3), 0.2, np.float32)
+    img[8:20, 30:42] = (0.9, 0.6, 0.3)  # the object's colour
+    d = np.full((h, w), 2.0, np.float32)
+    d[8:20, 29:43] = 10.0  # its map, one column too wide on each side
+    ones = np.ones((h, w), np.float32)
+    run = {"d_left": d, "d_right": d.copy(), "r_left": ones, "r_right": ones}
+    run |= {"valid_left": ones > 0, "valid_right": ones > 0}
+    monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v.copy()) for k, v in run.items()})
+    monkeypatch.setattr(backend, "propagation", (0, 0))
+    monkeypatch.setattr(backend, "occlusion_fill", False)
+    pair, r = StereoPair(img, img.copy()), DisparityRange(-16, 16)
+    assert backend.edge_median == 3
+    out = backend.estimate(pair, r).left
+    assert (out[11:17, 30:42] == 10.0).all() and (out[11:17, [29, 42]] == 2.0).all()
+    monkeypatch.setattr(backend, "edge_median", 0)
+    assert (backend.estimate(pair, r).left[11:17, [29, 42]] == 10.0).all()
+    with pytest.raises(ValueError, match="edge_median"):
+        create_backend("learned", device="cpu", edge_median=-1)

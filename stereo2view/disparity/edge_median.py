@@ -1,0 +1,111 @@
+"""Colour-guided weighted median at depth edges (a classic stereo post-filter, e.g. Ma et al.,
+"Constant time weighted median filtering for stereo matching", ICCV 2013).
+
+Where a map's ``(2r+1)^2`` window spans more than ``min_step`` px (a depth edge, or a jagged
+one), the pixel takes the weighted median of the window's values, each weighted by
+``exp(-|I_p - I_q|_1 / sigma)``, the L1 colour distance in the map's reference view (RGB in
+``[0, 1]``): a value is voted for by the pixels that look like this one, so the step moves onto
+the colour edge and the fattened or ragged rim of a near object goes back to the background.
+Elsewhere (smooth surfaces) the map is left as it is, sub-pixel values included. The values are
+taken from the window, never made up: a weighted median, not a blend.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import cv2
+import numpy as np
+from numba import njit
+
+__all__ = ["edge_weighted_median", "edge_weighted_median_views"]
+
+
+_LUT_SIZE = 1024  # steps of the colour distance 0..3 in the weight table
+
+
+@njit(cache=True, nogil=True)
+def _wmf_kernel(d, guide, ys, xs, r, lut, out):
+    """Weighted median of pixels ``(ys[i], xs[i])`` of ``d`` into ``out`` (window clipped at
+    the image border; weights from ``lut`` over the L1 colour distance 0..3); runs on the
+    calling thread without the GIL."""
+    h, w = d.shape
+    n = (2 * r + 1) * (2 * r + 1)
+    vals = np.empty(n, np.float32)
+    wts = np.empty(n, np.float32)
+    scale = np.float32((lut.shape[0] - 1) / 3.0)
+    for i in range(ys.shape[0]):
+        y, x = ys[i], xs[i]
+        c0, c1, c2 = guide[y, x, 0], guide[y, x, 1], guide[y, x, 2]
+        k = 0
+        tot = np.float32(0.0)
+        for yy in range(max(0, y - r), min(h, y + r + 1)):
+            for xx in range(max(0, x - r), min(w, x + r + 1)):
+                dist = abs(c0 - guide[yy, xx, 0]) + abs(c1 - guide[yy, xx, 1]) + abs(c2 - guide[yy, xx, 2])
+                wt = lut[min(np.int64(dist * scale + np.float32(0.5)), lut.shape[0] - 1)]
+                v = d[yy, xx]
+                j = k  # insertion sort by value, the weight moving with it
+                while j > 0 and vals[j - 1] > v:
+                    vals[j] = vals[j - 1]
+                    wts[j] = wts[j - 1]
+                    j -= 1
+                vals[j] = v
+                wts[j] = wt
+                tot += wt
+                k += 1
+        acc = np.float32(0.0)
+        half = np.float32(0.5) * tot
+        for j in range(k):
+            acc += wts[j]
+            if acc >= half:
+                out[y, x] = vals[j]
+                break
+
+
+def edge_weighted_median(
+    d: np.ndarray, guide: np.ndarray, radius: int = 3, sigma: float = 0.05, min_step: float = 2.0
+) -> np.ndarray:
+    """``d`` after the colour-guided weighted median at its depth edges (module doc).
+
+    Args:
+        d: ``(H, W)`` float32 disparity map, px (either reference view; no NaN).
+        guide: ``(H, W, 3)`` float32 image of the same reference view, RGB in ``[0, 1]``.
+        radius: window radius ``r`` (``(2r+1)^2`` px); 0 leaves ``d`` as it is.
+        sigma: colour scale of the weights (L1 distance over the three channels).
+        min_step: the pixels filtered are those whose window spans more than this, px.
+
+    Returns a new ``(H, W)`` float32 map.
+    """
+    if d.ndim != 2 or guide.shape != (*d.shape, 3):
+        raise ValueError(f"need an (H, W) map and its (H, W, 3) image, got {d.shape} and {guide.shape}")
+    if radius < 0 or sigma <= 0 or min_step < 0:
+        raise ValueError(f"need radius >= 0, sigma > 0 and min_step >= 0, got {radius}, {sigma}, {min_step}")
+    d = np.ascontiguousarray(d, dtype=np.float32)
+    out = d.copy()
+    if radius == 0:
+        return out
+    k = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
+    border = cv2.BORDER_REPLICATE
+    span = cv2.dilate(d, k, borderType=border) - cv2.erode(d, k, borderType=border)
+    ys, xs = np.nonzero(span > min_step)
+    if ys.size:
+        g = np.ascontiguousarray(guide, dtype=np.float32)
+        lut = np.exp(-np.linspace(0.0, 3.0, _LUT_SIZE, dtype=np.float32) / np.float32(sigma))
+        _wmf_kernel(d, g, ys.astype(np.int64), xs.astype(np.int64), int(radius), lut.astype(np.float32), out)
+    return out
+
+
+def edge_weighted_median_views(
+    d_left: np.ndarray,
+    d_right: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    radius: int = 3,
+    sigma: float = 0.05,
+    min_step: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`edge_weighted_median` of both maps side by side, each guided by its own view."""
+    with ThreadPoolExecutor(2) as pool:
+        a = pool.submit(edge_weighted_median, d_left, left, radius, sigma, min_step)
+        b = pool.submit(edge_weighted_median, d_right, right, radius, sigma, min_step)
+        return a.result(), b.result()

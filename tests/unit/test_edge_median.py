@@ -1,0 +1,75 @@
+"""The colour-guided weighted median at depth edges (``disparity/edge_median.py``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereo2view.disparity.edge_median import edge_weighted_median, edge_weighted_median_views
+
+
+def _edge_scene(h: int = 40, w: int = 60, colour_edge: int = 30, map_edge: int = 31):
+    """A near square's colour edge at column ``colour_edge``, its map fattened to ``map_edge``."""
+    rng = np.random.default_rng(0)
+    img = np.full((h, w, 3), 0.2, np.float32)
+    img[:, :colour_edge] = (0.8, 0.5, 0.3)
+    img += rng.normal(0, 0.01, img.shape).astype(np.float32)
+    d = np.full((h, w), 4.0, np.float32)
+    d[:, :map_edge] = 12.0
+    return img, d
+
+
+@pytest.mark.parametrize(("rim", "radius"), [(1, 3), (2, 5)])
+def test_a_fattened_edge_moves_onto_the_colour_edge(rim, radius):
+    """A rim narrower than half the window goes back to the background."""
+    img, d = _edge_scene(map_edge=30 + rim)
+    out = edge_weighted_median(d, img, radius=radius)
+    assert (out[:, :30] == 12.0).all()
+    assert (out[:, 30:] == 4.0).all()
+
+
+def test_smooth_slopes_keep_their_sub_pixel_values_and_values_come_from_the_window():
+    img, _ = _edge_scene()
+    ramp = np.tile(np.linspace(-3.0, 3.0, 60, dtype=np.float32), (40, 1))  # 0.1 px/px: no edge
+    np.testing.assert_array_equal(edge_weighted_median(ramp, img, radius=3), ramp)
+    rng = np.random.default_rng(1)
+    noisy = rng.uniform(-8, 8, (40, 60)).astype(np.float32)
+    out = edge_weighted_median(noisy, img, radius=2)
+    assert np.isin(out, noisy).all()  # a weighted median picks values, it does not blend
+
+
+def test_shifting_the_map_shifts_the_result():
+    img, d = _edge_scene()
+    d[5:9, 40:44] = 20.0  # a small near blob in the background's colour
+    a = edge_weighted_median(d, img, radius=3)
+    b = edge_weighted_median(d - 50.0, img, radius=3)
+    np.testing.assert_array_equal(a - 50.0, b)
+
+
+def test_both_views_each_guided_by_its_own_image():
+    img, d = _edge_scene()
+    img_r, d_r = _edge_scene(colour_edge=24, map_edge=25)
+    out_l, out_r = edge_weighted_median_views(d, d_r, img, img_r, radius=3)
+    np.testing.assert_array_equal(out_l, edge_weighted_median(d, img, radius=3))
+    assert (out_r[:, 24:] == 4.0).all() and (out_r[:, :24] == 12.0).all()
+    np.testing.assert_array_equal(edge_weighted_median(d, img, radius=0), d)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        (np.zeros((4, 5), np.float32), np.zeros((4, 6, 3), np.float32)),
+        (np.zeros((4, 5), np.float32), np.zeros((4, 5), np.float32)),
+    ],
+)
+def test_mismatched_shapes_are_refused(args):
+    with pytest.raises(ValueError, match="need an"):
+        edge_weighted_median(*args)
+
+
+def test_bad_settings_are_refused():
+    img, d = _edge_scene()
+    with pytest.raises(ValueError, match="radius"):
+        edge_weighted_median(d, img, radius=-1)
+    with pytest.raises(ValueError, match="sigma"):
+        edge_weighted_median(d, img, sigma=0.0)
