@@ -43,23 +43,46 @@ def _wmf_kernel(d, guide, ys, xs, r, lut, out):
             for xx in range(max(0, x - r), min(w, x + r + 1)):
                 dist = abs(c0 - guide[yy, xx, 0]) + abs(c1 - guide[yy, xx, 1]) + abs(c2 - guide[yy, xx, 2])
                 wt = lut[min(np.int64(dist * scale + np.float32(0.5)), lut.shape[0] - 1)]
-                v = d[yy, xx]
-                j = k  # insertion sort by value, the weight moving with it
-                while j > 0 and vals[j - 1] > v:
-                    vals[j] = vals[j - 1]
-                    wts[j] = wts[j - 1]
-                    j -= 1
-                vals[j] = v
-                wts[j] = wt
+                vals[k] = d[yy, xx]
+                wts[k] = wt
                 tot += wt
                 k += 1
-        acc = np.float32(0.0)
-        half = np.float32(0.5) * tot
-        for j in range(k):
-            acc += wts[j]
-            if acc >= half:
-                out[y, x] = vals[j]
-                break
+        out[y, x] = _weighted_select(vals, wts, k, np.float32(0.5) * tot)
+
+
+@njit(cache=True, nogil=True)
+def _weighted_select(vals, wts, k, target):
+    """The smallest of ``vals[:k]`` whose cumulative weight in ascending order reaches ``target``
+    (a weighted quickselect: three-way partitions around the middle element, weights moved
+    along; reorders both arrays)."""
+    lo, hi = 0, k
+    while True:
+        p = vals[(lo + hi) // 2]
+        lt, i, gt = lo, lo, hi  # [lo, lt) < p, [lt, i) == p, [gt, hi) > p
+        w_lt = np.float32(0.0)
+        w_eq = np.float32(0.0)
+        while i < gt:
+            v = vals[i]
+            if v < p:
+                vals[i], vals[lt] = vals[lt], v
+                wts[i], wts[lt] = wts[lt], wts[i]
+                w_lt += wts[lt]
+                lt += 1
+                i += 1
+            elif v > p:
+                gt -= 1
+                vals[i], vals[gt] = vals[gt], v
+                wts[i], wts[gt] = wts[gt], wts[i]
+            else:
+                w_eq += wts[i]
+                i += 1
+        if w_lt >= target:
+            hi = lt
+        elif w_lt + w_eq >= target or gt == hi:
+            return p
+        else:
+            target -= w_lt + w_eq
+            lo = gt
 
 
 def edge_weighted_median(

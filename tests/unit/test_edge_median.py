@@ -73,3 +73,25 @@ def test_bad_settings_are_refused():
         edge_weighted_median(d, img, radius=-1)
     with pytest.raises(ValueError, match="sigma"):
         edge_weighted_median(d, img, sigma=0.0)
+
+
+def test_the_weighted_median_of_every_edge_pixel_matches_a_plain_reference():
+    """Random maps with ties (quarter-pixel values) against sort-and-accumulate in numpy."""
+    rng = np.random.default_rng(2)
+    h, w, r, sigma = 24, 30, 2, 0.05
+    img = rng.uniform(0, 1, (h, w, 3)).astype(np.float32)
+    d = (np.round(rng.uniform(-6, 6, (h, w)) * 4) / 4).astype(np.float32)
+    out = edge_weighted_median(d, img, radius=r, sigma=sigma)
+    lut = np.exp(-np.linspace(0.0, 3.0, 1024, dtype=np.float32) / np.float32(sigma))
+    for y in range(h):
+        for x in range(w):
+            ys, xs = slice(max(0, y - r), y + r + 1), slice(max(0, x - r), x + r + 1)
+            vals = d[ys, xs].ravel()
+            if vals.max() - vals.min() <= 2.0:
+                assert out[y, x] == d[y, x]
+                continue
+            dist = np.abs(img[ys, xs] - img[y, x]).sum(-1).ravel()
+            wts = lut[np.minimum((dist * np.float32(1023 / 3.0) + 0.5).astype(int), 1023)]
+            order = np.argsort(vals, kind="stable")
+            acc = np.cumsum(wts[order].astype(np.float64))
+            assert out[y, x] == vals[order][np.searchsorted(acc, 0.5 * acc[-1] - 1e-6)]
