@@ -25,29 +25,37 @@ _LUT_SIZE = 1024  # steps of the colour distance 0..3 in the weight table
 
 
 @njit(cache=True, nogil=True)
-def _wmf_kernel(d, guide, ys, xs, r, lut, out):
-    """Weighted median of pixels ``(ys[i], xs[i])`` of ``d`` into ``out`` (window clipped at
-    the image border; weights from ``lut`` over the L1 colour distance 0..3); runs on the
-    calling thread without the GIL."""
+def _wmf_kernel(d, guide, edge, r, lut, out):
+    """Weighted median of ``d`` into ``out`` where ``edge`` (window clipped at the image
+    border; weights from ``lut`` over the L1 colour distance 0..3); runs on the calling thread
+    without the GIL."""
     h, w = d.shape
     n = (2 * r + 1) * (2 * r + 1)
     vals = np.empty(n, np.float32)
     wts = np.empty(n, np.float32)
     scale = np.float32((lut.shape[0] - 1) / 3.0)
-    for i in range(ys.shape[0]):
-        y, x = ys[i], xs[i]
-        c0, c1, c2 = guide[y, x, 0], guide[y, x, 1], guide[y, x, 2]
-        k = 0
-        tot = np.float32(0.0)
-        for yy in range(max(0, y - r), min(h, y + r + 1)):
-            for xx in range(max(0, x - r), min(w, x + r + 1)):
-                dist = abs(c0 - guide[yy, xx, 0]) + abs(c1 - guide[yy, xx, 1]) + abs(c2 - guide[yy, xx, 2])
-                wt = lut[min(np.int64(dist * scale + np.float32(0.5)), lut.shape[0] - 1)]
-                vals[k] = d[yy, xx]
-                wts[k] = wt
-                tot += wt
-                k += 1
-        out[y, x] = _weighted_select(vals, wts, k, np.float32(0.5) * tot)
+    for y in range(h):
+        for x in range(w):
+            if edge[y, x]:
+                _median_at(d, guide, y, x, r, lut, scale, vals, wts, out)
+
+
+@njit(cache=True, nogil=True)
+def _median_at(d, guide, y, x, r, lut, scale, vals, wts, out):
+    """``out[y, x]``: the weighted median of ``d``'s window around ``(y, x)``."""
+    h, w = d.shape
+    c0, c1, c2 = guide[y, x, 0], guide[y, x, 1], guide[y, x, 2]
+    k = 0
+    tot = np.float32(0.0)
+    for yy in range(max(0, y - r), min(h, y + r + 1)):
+        for xx in range(max(0, x - r), min(w, x + r + 1)):
+            dist = abs(c0 - guide[yy, xx, 0]) + abs(c1 - guide[yy, xx, 1]) + abs(c2 - guide[yy, xx, 2])
+            wt = lut[min(np.int64(dist * scale + np.float32(0.5)), lut.shape[0] - 1)]
+            vals[k] = d[yy, xx]
+            wts[k] = wt
+            tot += wt
+            k += 1
+    out[y, x] = _weighted_select(vals, wts, k, np.float32(0.5) * tot)
 
 
 @njit(cache=True, nogil=True)
@@ -85,6 +93,21 @@ def _weighted_select(vals, wts, k, target):
             lo = gt
 
 
+def _edges(d: np.ndarray, radius: int, min_step: float, band: int = 128) -> np.ndarray:
+    """``(H, W)`` bool: where ``d``'s ``(2r+1)^2`` window spans more than ``min_step``. In bands
+    of rows (with ``r`` rows of context), so the max and min filters' maps stay small."""
+    h = d.shape[0]
+    k = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
+    edge = np.empty(d.shape, bool)
+    for y0 in range(0, h, band):
+        y1 = min(h, y0 + band)
+        a, b = max(0, y0 - radius), min(h, y1 + radius)
+        span = cv2.dilate(d[a:b], k, borderType=cv2.BORDER_REPLICATE)
+        np.subtract(span, cv2.erode(d[a:b], k, borderType=cv2.BORDER_REPLICATE), out=span)
+        np.greater(span[y0 - a : y1 - a], min_step, out=edge[y0:y1])
+    return edge
+
+
 def edge_weighted_median(
     d: np.ndarray, guide: np.ndarray, radius: int = 3, sigma: float = 0.05, min_step: float = 2.0
 ) -> np.ndarray:
@@ -107,14 +130,10 @@ def edge_weighted_median(
     out = d.copy()
     if radius == 0:
         return out
-    k = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
-    border = cv2.BORDER_REPLICATE
-    span = cv2.dilate(d, k, borderType=border) - cv2.erode(d, k, borderType=border)
-    ys, xs = np.nonzero(span > min_step)
-    if ys.size:
-        g = np.ascontiguousarray(guide, dtype=np.float32)
-        lut = np.exp(-np.linspace(0.0, 3.0, _LUT_SIZE, dtype=np.float32) / np.float32(sigma))
-        _wmf_kernel(d, g, ys.astype(np.int64), xs.astype(np.int64), int(radius), lut.astype(np.float32), out)
+    edge = _edges(d, radius, min_step)
+    g = np.ascontiguousarray(guide, dtype=np.float32)
+    lut = np.exp(-np.linspace(0.0, 3.0, _LUT_SIZE, dtype=np.float32) / np.float32(sigma))
+    _wmf_kernel(d, g, edge, int(radius), lut, out)
     return out
 
 

@@ -76,9 +76,10 @@ def test_bad_settings_are_refused():
 
 
 def test_the_weighted_median_of_every_edge_pixel_matches_a_plain_reference():
-    """Random maps with ties (quarter-pixel values) against sort-and-accumulate in numpy."""
+    """Random maps with ties (quarter-pixel values) against sort-and-accumulate in numpy; taller
+    than the 128-row bands the edge test runs in."""
     rng = np.random.default_rng(2)
-    h, w, r, sigma = 24, 30, 2, 0.05
+    h, w, r, sigma = 150, 20, 2, 0.05
     img = rng.uniform(0, 1, (h, w, 3)).astype(np.float32)
     d = (np.round(rng.uniform(-6, 6, (h, w)) * 4) / 4).astype(np.float32)
     out = edge_weighted_median(d, img, radius=r, sigma=sigma)
@@ -95,3 +96,14 @@ def test_the_weighted_median_of_every_edge_pixel_matches_a_plain_reference():
             order = np.argsort(vals, kind="stable")
             acc = np.cumsum(wts[order].astype(np.float64))
             assert out[y, x] == vals[order][np.searchsorted(acc, 0.5 * acc[-1] - 1e-6)]
+
+
+def test_the_edge_test_in_row_bands_equals_one_pass():
+    """Steps of a blocky map at and beside the band boundaries (rows 128, 256) are found."""
+    from stereo2view.disparity.edge_median import _edges
+
+    rng = np.random.default_rng(3)
+    d = np.kron(rng.integers(0, 3, (75, 10)), np.ones((4, 4))).astype(np.float32) * 1.5  # 300x40
+    whole = _edges(d, 3, 2.0, band=10**6)
+    assert whole[125:131].any() and not whole.all()
+    np.testing.assert_array_equal(_edges(d, 3, 2.0), whole)
