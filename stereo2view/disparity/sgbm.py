@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import S2VError
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
+from .edge_median import edge_weighted_median_views
 from .postprocess import confidence_from_lr, fill_from_background, lr_check
 
 logger = logging.getLogger(__name__)
@@ -64,6 +65,10 @@ class SGBMBackend:
         lr_tol: left-right check tolerance, px at input resolution.
         downscale: integer factor to match at a lower resolution (1 = full); maps are returned
             at input resolution, in input pixels.
+        edge_median: window radius of the colour-guided weighted median at the filled maps'
+            depth edges (:mod:`.edge_median`, the learned backend's last step); 0 (the default,
+            OpenCV's matcher with our check and fill: the baseline) is off. On the dev scenes 3
+            lowered dense bad-2 on all five sets (Middlebury 2006 10.70 -> 10.27 %).
     """
 
     name = "sgbm"
@@ -80,6 +85,7 @@ class SGBMBackend:
         mode: int = cv2.STEREO_SGBM_MODE_SGBM_3WAY,
         lr_tol: float = 1.0,
         downscale: int = 1,
+        edge_median: int = 0,
     ) -> None:
         if block_size < 1 or block_size % 2 == 0:
             raise S2VError(f"sgbm block_size must be a positive odd number, got {block_size}")
@@ -98,6 +104,9 @@ class SGBMBackend:
         self.mode = int(mode)
         self.lr_tol = float(lr_tol)
         self.downscale = int(downscale)
+        if int(edge_median) != edge_median or edge_median < 0:
+            raise S2VError(f"sgbm edge_median must be a window radius >= 0, got {edge_median}")
+        self.edge_median = int(edge_median)
 
     # -- one direction -------------------------------------------------------------------------
     def _match(self, ref: np.ndarray, other: np.ndarray, dmin: float, dmax: float) -> np.ndarray:
@@ -177,9 +186,12 @@ class SGBMBackend:
             100 * valid_l.mean(),
             100 * valid_r.mean(),
         )
+        filled = fill_from_background(d_left, valid_l), fill_from_background(d_right, valid_r)
+        if self.edge_median:
+            filled = edge_weighted_median_views(*filled, pair.left, pair.right, self.edge_median)
         return Disparity(
-            left=fill_from_background(d_left, valid_l),
-            right=fill_from_background(d_right, valid_r),
+            left=filled[0],
+            right=filled[1],
             confidence=conf_l,
             valid=valid_l,
             confidence_right=conf_r,

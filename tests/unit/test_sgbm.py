@@ -101,6 +101,23 @@ def test_range_wider_than_image_and_bad_settings_raise():
         SGBMBackend(block_size=4)
 
 
+def test_edge_median_is_an_option_off_by_default():
+    """``--model-option edge_median=3``: the filled maps through the colour-guided median at depth
+    edges, each guided by its own view; the default (the baseline) leaves them as they are."""
+    from stereo2view.disparity.edge_median import edge_weighted_median
+
+    pair, _, _ = layered_pair(-4, 6)
+    plain = SGBMBackend().estimate(pair, DisparityRange(-20, 20))
+    filtered = SGBMBackend(edge_median=3).estimate(pair, DisparityRange(-20, 20))
+    assert SGBMBackend().edge_median == 0
+    np.testing.assert_array_equal(filtered.left, edge_weighted_median(plain.left, pair.left, 3))
+    np.testing.assert_array_equal(filtered.right, edge_weighted_median(plain.right, pair.right, 3))
+    assert not np.array_equal(filtered.left, plain.left)
+    np.testing.assert_array_equal(filtered.valid, plain.valid)
+    with pytest.raises(S2VError, match="edge_median"):
+        SGBMBackend(edge_median=-1)
+
+
 @pytest.mark.slow
 def test_middlebury_aloe_bad2(dev_data):
     aloe = dev_data("middlebury2006_third/Aloe")
