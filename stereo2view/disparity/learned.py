@@ -57,6 +57,14 @@ FINAL_MEDIAN = 5
 EDGE_MEDIAN = 3
 
 
+def _channel_mean(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 ``(R + G + B) / 3`` of an ``(H, W, 3)`` float32 image, bit for bit
+    numpy's ``mean(-1)`` (the census greys of the propagation), five times faster at 1080p."""
+    out = np.add(img[..., 0], img[..., 1])
+    np.add(out, img[..., 2], out=out)
+    return np.divide(out, np.float32(3.0), out=out)
+
+
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
     """``(H, W, 3)`` float32 -> ``(1, 3, Hp, Wp)`` clipped to [0, 1], padded right/bottom by replication."""
     t = torch.from_numpy(np.ascontiguousarray(np.clip(img, 0.0, 1.0))).permute(2, 0, 1)[None]
@@ -356,7 +364,7 @@ class LearnedBackend:
         ``estimate`` blends)."""
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
         if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
-            g_l, g_r = (v[y0:y1].mean(-1) for v in (pair.left, pair.right))
+            g_l, g_r = (_channel_mean(v[y0:y1]) for v in (pair.left, pair.right))
             d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
             seeds = None
             if "seed_left" in run:
