@@ -4,6 +4,7 @@ Sub-commands::
 
     stereo2view eval disparity [DATASET ...] --model sgbm semidense --protocol plain shift range [--json]
     stereo2view eval views [middlebury2006] --model gt sgbm dissolve [--json]
+    stereo2view eval disparity --model learned --model-option learned.edge_median=0   # a variant
     stereo2view eval speed --model sgbm --size 1920x1080 --range -100 100 --repeat 3
 
 Tables show means over each dataset's samples; ``--json`` prints everything (per sample too).
@@ -25,6 +26,7 @@ from stereo2view.evaluation.datasets import DATASETS, dataset_available
 from stereo2view.evaluation.disparity_eval import PROTOCOLS, WIDE_RANGE, evaluate_disparity
 from stereo2view.evaluation.speed import benchmark_backend
 from stereo2view.evaluation.view_eval import SPECIAL_SOURCES, evaluate_views
+from stereo2view.settings import parse_options
 
 _DISP_COLS = (
     ("EPE", "epe"),
@@ -112,6 +114,13 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--model-option",
+        action="append",
+        default=[],
+        metavar="MODEL.KEY=VALUE",
+        help="keyword argument of one backend, repeatable (e.g. learned.edge_median=0, sgbm.block_size=7)",
+    )
     p.add_argument("--sample", nargs="+", metavar="NAME", help="only these samples (e.g. Aloe Cloth1)")
     p.add_argument("--data-root", help="folder holding the dataset folders")
     p.add_argument("--json", action="store_true", help="print the full result as JSON instead of tables")
@@ -220,9 +229,28 @@ def to_json(result: dict[str, Any]) -> str:
     return json.dumps(clean(result), indent=2)
 
 
+def backend_options(items: list[str], models: list[str]) -> dict[str, dict[str, Any]]:
+    """``MODEL.KEY=VALUE`` items as ``{model: {key: value}}``; ``S2VError`` for a malformed item
+    or a model not among ``models``."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        model, dot, option = item.partition(".")
+        if not dot or model not in models:
+            raise S2VError(
+                f"--model-option {item!r}: give MODEL.KEY=VALUE, MODEL one of --model ({', '.join(models)})"
+            )
+        try:
+            out.setdefault(model, {}).update(parse_options([option]))
+        except ValueError as e:
+            raise S2VError(f"--model-option {item!r}: {e}") from None
+    return out
+
+
 def compute(args: argparse.Namespace) -> dict[str, Any]:
     """Run the evaluation an ``eval`` sub-command describes and return its result dict."""
     samples = tuple(args.sample) if getattr(args, "sample", None) else None
+    models = [args.model] if isinstance(args.model, str) else list(args.model)
+    kwargs = backend_options(getattr(args, "model_option", []), models)
     if args.eval_command == "disparity":
         names = args.datasets or [n for n in DATASETS if dataset_available(n, args.data_root)]
         if not names:
@@ -235,9 +263,17 @@ def compute(args: argparse.Namespace) -> dict[str, Any]:
             samples=samples,
             wide_range=args.wide_range,
             pad=args.pad,
+            backend_kwargs=kwargs,
         )
     if args.eval_command == "views":
-        return evaluate_views(args.dataset, args.model, args.position, root=args.data_root, samples=samples)
+        return evaluate_views(
+            args.dataset,
+            args.model,
+            args.position,
+            root=args.data_root,
+            samples=samples,
+            backend_kwargs=kwargs,
+        )
     w, h = args.size
     return benchmark_backend(
         args.model, w, h, user_range(*args.range), args.repeat, trace_memory=not args.no_trace_memory

@@ -28,7 +28,7 @@ try:  # Python >= 3.11
 except ImportError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-__all__ = ["Setting", "setting", "collect", "KINDS"]
+__all__ = ["Setting", "setting", "collect", "KINDS", "parse_options"]
 
 #: Value kinds and what they accept (TOML value or CLI text).
 KINDS = {
@@ -345,6 +345,12 @@ def _options(v: Any) -> dict[str, Any]:
     if not all(isinstance(k, str) and k.isidentifier() for k in items):
         raise ValueError("option names must be identifiers")
     return items
+
+
+def parse_options(items: Any) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (or a mapping) as backend keyword arguments, values read as TOML
+    reads them (``7``, ``0.5``, ``true``, ``"x"``); ``ValueError`` on a malformed one."""
+    return _options(items)
 
 
 _PARSERS: dict[str, Callable[[Any], Any]] = {

@@ -155,10 +155,14 @@ def create_backends(
     """Instantiate registered backends by name (``backend_kwargs[name]`` passed on); ``S2VError``
     names the choices for an unknown one."""
     kwargs = backend_kwargs or {}
-    try:
-        return {n: create_backend(n, **kwargs.get(n, {})) for n in names}
-    except ValueError as exc:
-        raise S2VError(str(exc)) from None
+    out = {}
+    for n in names:
+        try:
+            out[n] = create_backend(n, **kwargs.get(n, {}))
+        except (TypeError, ValueError) as exc:  # unknown name, or options the factory rejects
+            what = f" with options {dict(kwargs[n])}" if kwargs.get(n) else ""
+            raise S2VError(f"{n}{what}: {exc}") from None
+    return out
 
 
 def mean_tree(trees: list[Mapping[str, Any]]) -> dict[str, Any]:

@@ -40,3 +40,29 @@ def test_disparity_table_and_json(capsys):
     out = json.loads(capsys.readouterr().out)
     rec = out["datasets"]["motorcycle"]["mean"]["sgbm"]
     assert rec["plain"]["dense"]["all"]["bad2"] < 20 and "delta_bad2" in rec["shift"]
+
+
+def test_model_options_reach_one_backend_and_bad_ones_are_named():
+    from stereo2view.errors import S2VError
+
+    opts = eval_cmd.backend_options(
+        ["sgbm.block_size=7", "sgbm.lr_tol=0.5", "learned.edge_median=0"], ["sgbm", "learned"]
+    )
+    assert opts == {"sgbm": {"block_size": 7, "lr_tol": 0.5}, "learned": {"edge_median": 0}}
+    with pytest.raises(S2VError, match="MODEL one of --model"):
+        eval_cmd.backend_options(["learned.edge_median=0"], ["sgbm"])
+    with pytest.raises(S2VError, match="KEY=VALUE"):
+        eval_cmd.backend_options(["sgbm.block_size"], ["sgbm"])
+    if not dataset_available("motorcycle"):
+        pytest.skip("motorcycle DEV data not found")
+    base = ["eval", "disparity", "motorcycle", "--protocol", "plain", "--json"]
+    plain, changed = (
+        eval_cmd.compute(eval_cmd.parse_args([*base, *extra]))
+        for extra in ([], ["--model-option", "sgbm.block_size=9"])
+    )
+    rec = [
+        r["datasets"]["motorcycle"]["mean"]["sgbm"]["plain"]["dense"]["all"]["bad2"] for r in (plain, changed)
+    ]
+    assert rec[0] != rec[1]  # the option reached the backend
+    with pytest.raises(S2VError, match="unexpected keyword"):
+        eval_cmd.compute(eval_cmd.parse_args([*base, "--model-option", "sgbm.nope=1"]))
