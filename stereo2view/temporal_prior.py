@@ -71,7 +71,8 @@ class PriorChain:
     """Feed it every frame in order: ``prior = chain.prior(pair)`` (``None`` for the first frame
     or after :meth:`reset`), ``disp, carry = backend.estimate_with_carry(pair, drange, prior)``,
     then ``chain.update(pair, carry)``. Holds the
-    previous frame's two grey views and two maps (32 MB at 1080p). ``flow=False``: no motion
+    previous frame's two grey views and two maps (32 MB at 1080p) until :meth:`prior` hands
+    them on: a second ``prior()`` before the next ``update()`` gets ``None``. ``flow=False``: no motion
     compensation (the maps stay where they were; the change test drops what moved)."""
 
     def __init__(self, change: float = PRIOR_CHANGE, flow: bool = True) -> None:
@@ -130,4 +131,5 @@ class PriorChain:
             changed = intensity_change(g_f, g, blur=0.0) > self.change
             d_f[changed] = np.nan
             maps.append(d_f)
+        self._prev = None  # handed on: not held while the frame is estimated (peak memory)
         return TemporalPrior(maps[0], maps[1])

@@ -45,8 +45,10 @@ def test_a_static_frame_gets_the_previous_maps_unresampled():
     assert isinstance(prior, TemporalPrior) and prior.shape == (H, W)
     np.testing.assert_array_equal(prior.left, d_l)
     np.testing.assert_array_equal(prior.right, d_l + 1)
+    assert chain.prior(StereoPair(img, img, index=1)) is None  # handed on once
+    chain.update(StereoPair(img, img, index=1), TemporalPrior(d_l, d_l + 1))
     chain.reset()
-    assert chain.prior(StereoPair(img, img, index=1)) is None
+    assert chain.prior(StereoPair(img, img, index=2)) is None
 
 
 def test_a_pan_carries_the_maps_with_the_scene_and_changed_pixels_get_none():
