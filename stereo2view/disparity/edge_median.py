@@ -44,13 +44,15 @@ def _wmf_kernel(d, guide, edge, r, lut, out):
 def _median_at(d, guide, y, x, r, lut, scale, vals, wts, out):
     """``out[y, x]``: the weighted median of ``d``'s window around ``(y, x)``."""
     h, w = d.shape
+    top = np.float32(lut.shape[0] - 1)
     c0, c1, c2 = guide[y, x, 0], guide[y, x, 1], guide[y, x, 2]
     k = 0
     tot = np.float32(0.0)
     for yy in range(max(0, y - r), min(h, y + r + 1)):
         for xx in range(max(0, x - r), min(w, x + r + 1)):
             dist = abs(c0 - guide[yy, xx, 0]) + abs(c1 - guide[yy, xx, 1]) + abs(c2 - guide[yy, xx, 2])
-            wt = lut[min(np.int64(dist * scale + np.float32(0.5)), lut.shape[0] - 1)]
+            t = dist * scale
+            wt = lut[np.int64(t + np.float32(0.5))] if t < top else lut[-1]  # NaN, inf: the last
             vals[k] = d[yy, xx]
             wts[k] = wt
             tot += wt
@@ -115,7 +117,8 @@ def edge_weighted_median(
 
     Args:
         d: ``(H, W)`` float32 disparity map, px (either reference view; no NaN).
-        guide: ``(H, W, 3)`` float32 image of the same reference view, RGB in ``[0, 1]``.
+        guide: ``(H, W, 3)`` float32 image of the same reference view, RGB in ``[0, 1]`` (HDR
+            values, NaN and inf are allowed: such a pixel counts as unlike every other).
         radius: window radius ``r`` (``(2r+1)^2`` px); 0 leaves ``d`` as it is.
         sigma: colour scale of the weights (L1 distance over the three channels).
         min_step: the pixels filtered are those whose window spans more than this, px.

@@ -107,3 +107,14 @@ def test_the_edge_test_in_row_bands_equals_one_pass():
     whole = _edges(d, 3, 2.0, band=10**6)
     assert whole[125:131].any() and not whole.all()
     np.testing.assert_array_equal(_edges(d, 3, 2.0), whole)
+
+
+def test_nan_inf_and_hdr_guides_give_finite_maps():
+    """EXR frames may hold NaN, inf and values above 1: they weigh like very unlike pixels."""
+    img, d = _edge_scene()
+    img[5:8, 28:33] = np.nan
+    img[20, 29:32] = np.inf
+    img[30:34, 25:35] *= 40.0
+    out = edge_weighted_median(d, img, radius=3)
+    assert np.isfinite(out).all() and np.isin(out, d).all()
+    assert (out[12:18, 30:] == 4.0).all()  # rows with an ordinary guide as before
