@@ -66,8 +66,9 @@ def _channel_mean(img: np.ndarray) -> np.ndarray:
 
 
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
-    """``(H, W, 3)`` float32 -> ``(1, 3, Hp, Wp)`` clipped to [0, 1], padded right/bottom by replication."""
-    t = torch.from_numpy(np.ascontiguousarray(np.clip(img, 0.0, 1.0))).permute(2, 0, 1)[None]
+    """``(H, W, 3)`` float32 -> ``(1, 3, Hp, Wp)`` clipped to [0, 1] (NaN as 0, as sgbm reads it),
+    padded right/bottom by replication."""
+    t = torch.from_numpy(np.nan_to_num(np.clip(img, 0.0, 1.0), copy=False, nan=0.0)).permute(2, 0, 1)[None]
     h, w = t.shape[-2:]
     ph, pw = (-h) % divisor, (-w) % divisor
     return F.pad(t, (0, pw, 0, ph), mode="replicate") if ph or pw else t

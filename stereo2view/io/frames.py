@@ -116,13 +116,39 @@ def is_grey(path: str | os.PathLike[str]) -> bool:
     return not all(k in names for k in "RGB") and (len(names) in (1, 2) or names[:1] == ["Y"])
 
 
+_warned_nonfinite = False  # one warning a process; the other files at debug level
+
+
+def _finite(img: np.ndarray, path: Path) -> np.ndarray:
+    """``img`` with NaN samples as 0 and infinite ones as the image's largest / smallest finite
+    value (float files can hold them; every stage downstream needs numbers); the first such file
+    of the process is a warning (file and count), the others are logged at debug level."""
+    bad = ~np.isfinite(img)
+    n = int(bad.sum())
+    if not n:
+        return img
+    ok = img[~bad]
+    hi, lo = (float(ok.max()), float(ok.min())) if ok.size else (0.0, 0.0)
+    global _warned_nonfinite
+    log.log(
+        logging.DEBUG if _warned_nonfinite else logging.WARNING,
+        "%s: %d NaN or infinite sample(s) read as finite values%s",
+        path.name,
+        n,
+        "" if _warned_nonfinite else " (other such files: --debug)",
+    )
+    _warned_nonfinite = True
+    return np.nan_to_num(img, nan=0.0, posinf=hi, neginf=min(lo, 0.0))
+
+
 def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.dtype]:
     """Read an image file as ``(H, W, 3)`` float32 RGB; returns ``(image, source_dtype)``.
 
     ``source_dtype`` is ``uint8``, ``uint16``, ``float16`` or ``float32`` (other integer files,
     e.g. 32-bit, report ``float32`` and are scaled to ``[0, 1]`` by OIIO). Only the first
     subimage / mip level is read. ``.jps`` files come back packed (see the module docstring).
-    Raises ``InputError`` (one line) when the file is missing or unreadable.
+    Non-finite samples of float files are read as finite values (:func:`_finite`). Raises
+    ``InputError`` (one line) when the file is missing or unreadable.
     """
     p = Path(path)
     if not p.is_file():
@@ -144,6 +170,8 @@ def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.dtype]:
         pixels = pixels[:, :, None]  # (H, W, 1)
     img = np.ascontiguousarray(_to_rgb(pixels, tuple(spec.channelnames)), dtype=np.float32)
     dtype = _READ_DTYPES.get(base, np.dtype(np.float32))
+    if dtype.kind == "f":
+        img = _finite(img, p)
     log.debug("read %s: %dx%d, %d channel(s), %s", p.name, spec.width, spec.height, spec.nchannels, base)
     return img, dtype  # type: ignore[return-value]
 

@@ -47,6 +47,30 @@ def test_float_values_outside_unit_range_survive_exr(tmp_path):
     np.testing.assert_array_equal(back, img)
 
 
+def test_nan_and_inf_in_float_files_are_read_as_finite_values(tmp_path, caplog, monkeypatch):
+    """VFX plates may hold NaN or inf; every stage downstream needs numbers (the learned
+    backends' optical-flow and lookup steps fail on NaN): NaN as 0, inf as the largest finite
+    value, -inf as the smallest (or 0), with a warning."""
+    import OpenImageIO as oiio
+
+    img = _ramp() * 2.0
+    img[1, 2] = (np.nan, 0.5, np.inf)
+    img[3, 4, 1] = -np.inf
+    path = tmp_path / "plate.exr"
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(img.shape[1], img.shape[0], 3, oiio.FLOAT))
+    out.write_image(img)
+    out.close()
+    monkeypatch.setattr("stereo2view.io.frames._warned_nonfinite", False)
+    with caplog.at_level("WARNING", logger="stereo2view.io.frames"):
+        back, _ = read_image(path)
+        read_image(path)  # a second such file: not another warning
+    assert np.isfinite(back).all() and caplog.text.count("3 NaN or infinite") == 1
+    finite = np.isfinite(img)
+    np.testing.assert_array_equal(back[finite], img[finite])
+    assert back[1, 2, 0] == 0.0 and back[1, 2, 2] == img[finite].max() and back[3, 4, 1] == 0.0
+
+
 def test_integer_outputs_clip(tmp_path):
     img = np.full((4, 4, 3), 2.0, np.float32)
     img[0, 0] = -1.0

@@ -297,3 +297,16 @@ def test_the_census_greys_are_numpys_channel_mean_bit_for_bit():
     img = (rng.integers(0, 256, (64, 80, 3)) / 255.0).astype(np.float32)
     np.testing.assert_array_equal(_channel_mean(img), img.mean(-1))
     assert _channel_mean(img).dtype == np.float32
+
+
+def test_views_with_nan_give_finite_maps():
+    """A library caller's pair with NaN samples (files are cleaned when read): the network reads
+    them as 0, as sgbm does, instead of failing in a lookup."""
+    from stereo2view.types import StereoPair
+
+    r = DisparityRange(-16, 16)
+    pair, _ = synthetic_pair(192, 96, r)
+    left = pair.left.copy()
+    left[10:20, 30:40] = np.nan
+    d = create_backend("learned", device="cpu").estimate(StereoPair(left, pair.right), r)
+    assert np.isfinite(d.left).all() and np.isfinite(d.right).all() and np.isfinite(d.confidence).all()
