@@ -47,7 +47,7 @@ __all__ = [
 JPS_SUFFIX = ".jps"
 
 # OIIO base type -> the dtype we report and write back.
-_READ_DTYPES = {
+_READ_DTYPES: dict[str, np.dtype] = {
     "uint8": np.dtype(np.uint8),
     "uint16": np.dtype(np.uint16),
     "half": np.dtype(np.float16),
@@ -170,7 +170,7 @@ def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.dtype]:
         pixels = pixels[:, :, None]  # (H, W, 1)
     img = np.ascontiguousarray(_to_rgb(pixels, tuple(spec.channelnames)), dtype=np.float32)
     dtype = _READ_DTYPES.get(base, np.dtype(np.float32))
-    if np.dtype(dtype).kind == "f":
+    if dtype.kind == "f":
         img = _finite(img, p)
     log.debug("read %s: %dx%d, %d channel(s), %s", p.name, spec.width, spec.height, spec.nchannels, base)
     return img, dtype  # type: ignore[return-value]
