@@ -173,7 +173,7 @@ def read_image(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.dtype]:
     if dtype.kind == "f":
         img = _finite(img, p)
     log.debug("read %s: %dx%d, %d channel(s), %s", p.name, spec.width, spec.height, spec.nchannels, base)
-    return img, dtype  # type: ignore[return-value]
+    return img, dtype
 
 
 def _quantise(img: np.ndarray, dtype: np.dtype) -> np.ndarray:
