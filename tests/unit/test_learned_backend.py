@@ -195,19 +195,25 @@ def test_fill_median_smooths_only_the_filled_pixels():
         fill_inconsistent(t_l, t_r, 1.0, median_ksize=7)
 
 
-def test_final_median_removes_isolated_values_and_keeps_objects(backend, monkeypatch):
+def _network_gives(backend, monkeypatch, d: np.ndarray) -> None:
+    """``backend``'s network answers ``d`` for both views (full reliability), and the propagation
+    and the occlusion fill are off: what follows them is tested on a known map."""
     import torch
 
-    h, w = 32, 64
-    d = np.full((h, w), 2.0, np.float32)
-    d[8:20, 30:42] = 10.0  # an object
-    d[25, 10] = 9.0  # an isolated one-pixel choice
-    ones = np.ones((h, w), np.float32)
+    ones = np.ones(d.shape, np.float32)
     run = {"d_left": d, "d_right": d.copy(), "r_left": ones, "r_right": ones}
     run |= {"valid_left": ones > 0, "valid_right": ones > 0}
     monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v.copy()) for k, v in run.items()})
     monkeypatch.setattr(backend, "propagation", (0, 0))
     monkeypatch.setattr(backend, "occlusion_fill", False)
+
+
+def test_final_median_removes_isolated_values_and_keeps_objects(backend, monkeypatch):
+    h, w = 32, 64
+    d = np.full((h, w), 2.0, np.float32)
+    d[8:20, 30:42] = 10.0  # an object
+    d[25, 10] = 9.0  # an isolated one-pixel choice
+    _network_gives(backend, monkeypatch, d)
     pair, _ = synthetic_pair(w, h, DisparityRange(-16, 16))
     out = backend.estimate(pair, DisparityRange(-16, 16)).left
     assert out[25, 10] == 2.0 and (out[10:18, 32:40] == 10.0).all()
@@ -263,8 +269,6 @@ def test_full_block_matching_is_an_option_through_the_cli_settings():
 def test_edge_median_moves_a_fattened_rim_onto_the_colour_edge(backend, monkeypatch):
     """The last map step (default radius 3, ``--model-option edge_median=0``: off): an object's
     1 px rim goes back to the background where the image says so."""
-    import torch
-
     from stereo2view.types import StereoPair
 
     h, w = 32, 64
@@ -272,12 +276,7 @@ def test_edge_median_moves_a_fattened_rim_onto_the_colour_edge(backend, monkeypa
     img[8:20, 30:42] = (0.9, 0.6, 0.3)  # the object's colour
     d = np.full((h, w), 2.0, np.float32)
     d[8:20, 29:43] = 10.0  # its map, one column too wide on each side
-    ones = np.ones((h, w), np.float32)
-    run = {"d_left": d, "d_right": d.copy(), "r_left": ones, "r_right": ones}
-    run |= {"valid_left": ones > 0, "valid_right": ones > 0}
-    monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v.copy()) for k, v in run.items()})
-    monkeypatch.setattr(backend, "propagation", (0, 0))
-    monkeypatch.setattr(backend, "occlusion_fill", False)
+    _network_gives(backend, monkeypatch, d)
     pair, r = StereoPair(img, img.copy()), DisparityRange(-16, 16)
     assert backend.edge_median == 3
     out = backend.estimate(pair, r).left
