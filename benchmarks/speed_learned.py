@@ -8,7 +8,8 @@ Prints JSON:
   with its convex upsampling (both views, one batch), the local-cost refinement (the difference
   with it switched off), the census propagation (with the stage-1 seeds; also with its numpy
   reference choice step, same output, as the baseline of the compiled one), the occlusion fill
-  with the final median, the colour-guided median at depth edges, and the whole
+  with the final median, the colour-guided median at depth edges, the sub-pixel polish (parabola
+  fit and range-bilateral smoothing, :mod:`stereo2view.disparity.subpixel`), and the whole
   ``LearnedBackend.estimate`` (strips, clamps, masks), best of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
@@ -111,6 +112,7 @@ def main() -> None:
         )
         f_l, f_r = (m.numpy() for m in fill_inconsistent(d_l[:h, :w], d_r[:h, :w], be.lr_tol, *be.speckles))
         t_edge = _best(lambda: edge_weighted_median_views(f_l, f_r, pair.left, pair.right), a.repeat)
+        t_polish = _best(lambda: be._polish(f_l, f_r, pair.left, pair.right), a.repeat)
         g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
         n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
         seeds = tuple(upsample_to_input(r, h, w)[0][0].float().numpy() for r in (reg_l, reg_r))
@@ -153,6 +155,7 @@ def main() -> None:
             "propagation_both_numpy_reference": round(t_prop_np, 3),
             "occlusion_fill_and_median_both": round(t_fill, 3),
             "edge_median_both": round(t_edge, 3),
+            "subpixel_polish_both": round(t_polish, 3),
             "backend_estimate": round(t_all, 3),
         },
         "gflop": {k: round(v, 2) for k, v in gflop.items()},

@@ -43,6 +43,7 @@ from .model.semidense import (
 from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
+from .subpixel import SMOOTH_SIGMA, refine_subpixel, smooth_disparity
 from .weights import load_weights
 
 log = logging.getLogger(__name__)
@@ -256,8 +257,13 @@ class LearnedBackend:
         block_matching: bool = True,
         full_block_matching: bool = False,
         edge_median: int = EDGE_MEDIAN,
+        subpixel: bool = True,
+        smooth: float = SMOOTH_SIGMA,
     ) -> None:
         self.narrow_range, self.block_matching = narrow_range, block_matching
+        if smooth < 0:
+            raise ValueError(f"smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
+        self.subpixel, self.smooth = bool(subpixel), float(smooth)
         self.full_block_matching = full_block_matching
         if edge_median < 0:
             raise ValueError(f"edge_median must be a window radius >= 0, got {edge_median}")
@@ -404,11 +410,27 @@ class LearnedBackend:
                 self.edge_median,
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
+        if self.subpixel or self.smooth:  # local (windows of <= 9 px): the shared rows cover them
+            run["d_left"], run["d_right"] = self._polish(
+                run["d_left"].cpu().numpy(), run["d_right"].cpu().numpy(), pair.left[y0:y1], pair.right[y0:y1]
+            )
         # The confidence describes the final maps: r times their left-right agreement.
         run["r_left"], run["r_right"] = confidence_from_lr_torch(
             run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
         )
         return {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
+
+    def _polish(
+        self, d_l: np.ndarray, d_r: np.ndarray, left: np.ndarray, right: np.ndarray
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both ``(h, W)`` maps after the sub-pixel parabola fit and the range-bilateral
+        smoothing (:mod:`.subpixel`), as tensors on the backend's device."""
+        if self.subpixel:
+            g_l, g_r = _channel_mean(left), _channel_mean(right)
+            d_l, d_r = refine_subpixel(d_l, g_l, g_r, -1), refine_subpixel(d_r, g_r, g_l, +1)
+        if self.smooth:
+            d_l, d_r = smooth_disparity(d_l, self.smooth), smooth_disparity(d_r, self.smooth)
+        return torch.from_numpy(d_l).to(self.device), torch.from_numpy(d_r).to(self.device)
 
     def estimate(
         self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None = None

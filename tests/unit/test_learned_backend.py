@@ -110,6 +110,9 @@ def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend
     monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v) for k, v in run.items()})
     monkeypatch.setattr(backend, "propagation", (0, 0))  # the fill alone (propagation: its own tests)
     monkeypatch.setattr(backend, "final_median", 0)  # and without the final median (below)
+    monkeypatch.setattr(backend, "edge_median", 0)  # and the steps after it
+    monkeypatch.setattr(backend, "subpixel", False)
+    monkeypatch.setattr(backend, "smooth", 0.0)
     pair, _ = synthetic_pair(w, h, DisparityRange(-16, 16))
     filled = backend.estimate(pair, DisparityRange(-16, 16))
     assert np.all(filled.left[8:24, 20:24] == 2.0)  # fattening: inconsistent, filled from the background
@@ -164,6 +167,7 @@ def test_sgbm_complete_keeps_sgbm_checked_values():
     pair, _ = synthetic_pair(192, 96, drange, seed=5)
     sg = SGBMBackend().estimate(pair, drange)
     kw = dict(device="cpu", propagation=(0, 0), occlusion_fill=False, final_median=0, edge_median=0)
+    kw |= dict(subpixel=False, smooth=0.0)
     kept = create_backend("sgbm-complete", **kw).estimate(pair, drange)
     assert 0.2 < sg.valid.mean() < 1.0  # holes for the completion to fill
     np.testing.assert_array_equal(kept.left[sg.valid], sg.left[sg.valid])
@@ -196,8 +200,9 @@ def test_fill_median_smooths_only_the_filled_pixels():
 
 
 def _network_gives(backend, monkeypatch, d: np.ndarray) -> None:
-    """``backend``'s network answers ``d`` for both views (full reliability), and the propagation
-    and the occlusion fill are off: what follows them is tested on a known map."""
+    """``backend``'s network answers ``d`` for both views (full reliability), and the propagation,
+    the occlusion fill and the sub-pixel polish are off: the steps between are tested on a known
+    map."""
     import torch
 
     ones = np.ones(d.shape, np.float32)
@@ -206,6 +211,8 @@ def _network_gives(backend, monkeypatch, d: np.ndarray) -> None:
     monkeypatch.setattr(backend, "_run", lambda *a: {k: torch.from_numpy(v.copy()) for k, v in run.items()})
     monkeypatch.setattr(backend, "propagation", (0, 0))
     monkeypatch.setattr(backend, "occlusion_fill", False)
+    monkeypatch.setattr(backend, "subpixel", False)
+    monkeypatch.setattr(backend, "smooth", 0.0)
 
 
 def test_final_median_removes_isolated_values_and_keeps_objects(backend, monkeypatch):
@@ -309,3 +316,30 @@ def test_views_with_nan_give_finite_maps():
     left[10:20, 30:40] = np.nan
     d = create_backend("learned", device="cpu").estimate(StereoPair(left, pair.right), r)
     assert np.isfinite(d.left).all() and np.isfinite(d.right).all() and np.isfinite(d.confidence).all()
+
+
+def test_the_sub_pixel_polish_moves_a_known_map_toward_the_pair_and_can_be_switched_off(backend, monkeypatch):
+    """The last map steps (:mod:`~stereo2view.disparity.subpixel`): the network's map of a
+    textured pair, 0.4 px off everywhere, comes back closer to the truth; ``subpixel=False,
+    smooth=0`` leave it as it is."""
+    import cv2
+
+    from stereo2view.types import StereoPair
+
+    h, w, true_d = 48, 96, 6.0
+    rng = np.random.default_rng(3)
+    grey = cv2.GaussianBlur(rng.uniform(0, 1, (h, w)).astype(np.float32), (0, 0), 0.8)
+    left = np.repeat(grey[:, :, None], 3, axis=2)
+    xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    right = cv2.remap(left, xs + true_d, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    pair, r = StereoPair(left, right), DisparityRange(-16, 16)
+    _network_gives(backend, monkeypatch, np.full((h, w), true_d + 0.4, np.float32))
+    monkeypatch.setattr(backend, "subpixel", True)
+    monkeypatch.setattr(backend, "smooth", 3.0)
+    out = backend.estimate(pair, r).left[8:-8, 16:-16]
+    assert np.median(np.abs(out - true_d)) < 0.1
+    monkeypatch.setattr(backend, "subpixel", False)
+    monkeypatch.setattr(backend, "smooth", 0.0)
+    np.testing.assert_array_equal(backend.estimate(pair, r).left, np.float32(true_d + 0.4))
+    with pytest.raises(ValueError, match="smooth"):
+        create_backend("learned", device="cpu", smooth=-1)
