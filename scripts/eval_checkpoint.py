@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from stereo2view.disparity.learned import EDGE_MEDIAN, FINAL_MEDIAN
+from stereo2view.disparity.subpixel import SMOOTH_SIGMA
 from stereo2view.evaluation.disparity_eval import evaluate_disparity
 
 DEFAULT_SETS = ("middlebury2006", "middlebury2003", "motorcycle", "middlebury2014q", "kitti2015")
@@ -55,6 +56,14 @@ def main() -> None:
         metavar="RADIUS",
         help="window radius of the colour-guided weighted median at depth edges (0: off)",
     )
+    ap.add_argument("--no-subpixel", action="store_true", help="no sub-pixel parabola fit of the final maps")
+    ap.add_argument(
+        "--smooth",
+        type=float,
+        default=SMOOTH_SIGMA,
+        metavar="PX",
+        help="disparity sigma of the range-bilateral smoothing of the final maps (0: off)",
+    )
     args = ap.parse_args()
     import torch
 
@@ -77,6 +86,8 @@ def main() -> None:
                 "propagation": tuple(args.propagation),
                 "final_median": args.final_median,
                 "edge_median": args.edge_median,
+                "subpixel": not args.no_subpixel,
+                "smooth": args.smooth,
             }
         },
     )
@@ -94,6 +105,8 @@ def main() -> None:
         "propagation": args.propagation,
         "final_median": args.final_median,
         "edge_median": args.edge_median,
+        "subpixel": not args.no_subpixel,
+        "smooth": args.smooth,
         "refine": bool(ck["config"].get("completion", {}).get("refine")) and not args.no_refine,
         "seconds": round(time.time() - t, 1),
         "results": rows,
