@@ -128,8 +128,12 @@ def test_without_flow_the_maps_stay_and_what_moved_gets_none():
 
 def test_a_prior_reaches_every_row_strip():
     """Frames in row strips take the prior's rows in each strip: between two grainy frames the
-    maps move less with the prior in the top, middle and bottom rows alike."""
-    backend = create_backend("learned", device="cpu", max_pixels=256 * 64, overlap=16)
+    maps move less with the prior in the top, middle and bottom rows alike. The sub-pixel polish
+    after the prior's step is off: it fits both maps to each frame's grain again, which narrows
+    the difference this test isolates (0.73 instead of under 0.7 in the top strip)."""
+    backend = create_backend(
+        "learned", device="cpu", max_pixels=256 * 64, overlap=16, subpixel=False, smooth=0.0
+    )
     pair, _ = synthetic_pair(256, 160, DisparityRange(-12, 12), seed=3)
     a, b = _grainy(pair, np.random.default_rng(1))
     first = backend.estimate(a, RANGE)
