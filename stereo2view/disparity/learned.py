@@ -43,7 +43,7 @@ from .model.semidense import (
 from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
-from .subpixel import SMOOTH_SIGMA, refine_subpixel, smooth_disparity
+from .subpixel import SMOOTH_SIGMA, polish_views
 from .weights import load_weights
 
 log = logging.getLogger(__name__)
@@ -426,13 +426,9 @@ class LearnedBackend:
     def _polish(
         self, d_l: np.ndarray, d_r: np.ndarray, left: np.ndarray, right: np.ndarray
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both ``(h, W)`` maps after the sub-pixel parabola fit and the range-bilateral
-        smoothing (:mod:`.subpixel`), as tensors on the backend's device."""
-        if self.subpixel:
-            g_l, g_r = _channel_mean(left), _channel_mean(right)
-            d_l, d_r = refine_subpixel(d_l, g_l, g_r, -1), refine_subpixel(d_r, g_r, g_l, +1)
-        if self.smooth:
-            d_l, d_r = smooth_disparity(d_l, self.smooth), smooth_disparity(d_r, self.smooth)
+        """Both ``(h, W)`` maps after the sub-pixel polish (:func:`.subpixel.polish_views`), as
+        tensors on the backend's device."""
+        d_l, d_r = polish_views(d_l, d_r, left, right, self.subpixel, self.smooth)
         return torch.from_numpy(d_l).to(self.device), torch.from_numpy(d_r).to(self.device)
 
     def estimate(

@@ -26,6 +26,7 @@ from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .edge_median import edge_weighted_median_views
 from .postprocess import confidence_from_lr, fill_from_background, lr_check
+from .subpixel import polish_views
 
 logger = logging.getLogger(__name__)
 
@@ -69,6 +70,11 @@ class SGBMBackend:
             depth edges (:mod:`.edge_median`, the learned backend's last step); 0 (the default,
             OpenCV's matcher with our check and fill: the baseline) is off. On the dev scenes 3
             lowered dense bad-2 on all five sets (Middlebury 2006 10.70 -> 10.27 %).
+        subpixel, smooth: the learned backend's sub-pixel polish of the filled maps, last
+            (:func:`.subpixel.polish_views`: a parabola fit on textured windows, a range-bilateral
+            smoothing of ``smooth`` px); off by default (the baseline). With ``edge_median=3``,
+            ``subpixel=true`` and ``smooth=3`` the dev bad-2 fell on all five sets (Middlebury
+            2006 10.16 %, KITTI D1 2.10 against 2.59) and view3 rose to 35.81 dB (35.62).
     """
 
     name = "sgbm"
@@ -86,6 +92,8 @@ class SGBMBackend:
         lr_tol: float = 1.0,
         downscale: int = 1,
         edge_median: int = 0,
+        subpixel: bool = False,
+        smooth: float = 0.0,
     ) -> None:
         if block_size < 1 or block_size % 2 == 0:
             raise S2VError(f"sgbm block_size must be a positive odd number, got {block_size}")
@@ -107,6 +115,9 @@ class SGBMBackend:
         if int(edge_median) != edge_median or edge_median < 0:
             raise S2VError(f"sgbm edge_median must be a window radius >= 0, got {edge_median}")
         self.edge_median = int(edge_median)
+        if not smooth >= 0:
+            raise S2VError(f"sgbm smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
+        self.subpixel, self.smooth = bool(subpixel), float(smooth)
 
     # -- one direction -------------------------------------------------------------------------
     def _match(self, ref: np.ndarray, other: np.ndarray, dmin: float, dmax: float) -> np.ndarray:
@@ -189,6 +200,9 @@ class SGBMBackend:
         filled = fill_from_background(d_left, valid_l), fill_from_background(d_right, valid_r)
         if self.edge_median:
             filled = edge_weighted_median_views(*filled, pair.left, pair.right, self.edge_median)
+        if self.subpixel or self.smooth:
+            polished = polish_views(*filled, pair.left, pair.right, self.subpixel, self.smooth)
+            filled = tuple(np.clip(d, drange.dmin, drange.dmax) for d in polished)
         return Disparity(
             left=filled[0],
             right=filled[1],

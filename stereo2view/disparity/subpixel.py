@@ -26,7 +26,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["refine_subpixel", "smooth_disparity"]
+__all__ = ["polish_views", "refine_subpixel", "smooth_disparity"]
 
 # Defaults, measured on the dev scenes (the learned chain's final maps, Middlebury 2006 views):
 SUBPIXEL_WINDOW = 7  # px, side of the cost window
@@ -120,3 +120,31 @@ def smooth_disparity(
             f"need sigma > 0, diameter >= 1 and sigma_space > 0, got {sigma}, {diameter}, {sigma_space}"
         )
     return cv2.bilateralFilter(_check(d), int(diameter), float(sigma), float(sigma_space))
+
+
+def _grey(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 ``(R + G + B) / 3`` of an ``(H, W, 3)`` image."""
+    out = np.add(img[..., 0], img[..., 1], dtype=np.float32)
+    np.add(out, img[..., 2], out=out)
+    return np.divide(out, np.float32(3.0), out=out)
+
+
+def polish_views(
+    d_left: np.ndarray,
+    d_right: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    subpixel: bool = True,
+    smooth: float = SMOOTH_SIGMA,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both ``(H, W)`` maps of a pair (left- and right-referenced, px) after
+    :func:`refine_subpixel` (when ``subpixel``) and :func:`smooth_disparity` (``smooth``: its
+    disparity sigma, 0 = off); ``left``/``right``: the ``(H, W, 3)`` views in ``[0, 1]``."""
+    if smooth < 0:
+        raise ValueError(f"smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
+    if subpixel:
+        g_l, g_r = _grey(left), _grey(right)
+        d_left, d_right = refine_subpixel(d_left, g_l, g_r, -1), refine_subpixel(d_right, g_r, g_l, +1)
+    if smooth:
+        d_left, d_right = smooth_disparity(d_left, smooth), smooth_disparity(d_right, smooth)
+    return d_left, d_right

@@ -132,3 +132,22 @@ def test_middlebury_aloe_bad2(dev_data):
     bad2_dense = float((np.abs(disp.left - gt)[known] > 2).mean())
     bad2_valid = float((np.abs(disp.left - gt)[known & disp.valid] > 2).mean())
     assert bad2_dense < 0.15 and bad2_valid < 0.06 and disp.valid.mean() > 0.7
+
+
+def test_the_sub_pixel_polish_is_an_option_off_by_default():
+    """``--model-option subpixel=true smooth=3``: the filled maps through the learned chain's
+    sub-pixel polish, kept within the range; the default (the baseline) leaves them as they are."""
+    from stereo2view.disparity.subpixel import polish_views
+
+    pair, _, _ = layered_pair(-4, 6)
+    r = DisparityRange(-20, 20)
+    plain = SGBMBackend().estimate(pair, r)
+    polished = SGBMBackend(subpixel=True, smooth=3.0).estimate(pair, r)
+    assert not SGBMBackend().subpixel and SGBMBackend().smooth == 0.0
+    want = polish_views(plain.left, plain.right, pair.left, pair.right, True, 3.0)
+    np.testing.assert_array_equal(polished.left, np.clip(want[0], r.dmin, r.dmax))
+    np.testing.assert_array_equal(polished.right, np.clip(want[1], r.dmin, r.dmax))
+    assert not np.array_equal(polished.left, plain.left)
+    np.testing.assert_array_equal(polished.valid, plain.valid)
+    with pytest.raises(S2VError, match="smooth"):
+        SGBMBackend(smooth=-1)

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stereo2view.disparity.subpixel import refine_subpixel, smooth_disparity
+from stereo2view.disparity.subpixel import polish_views, refine_subpixel, smooth_disparity
 
 
 def _pair(d_true: np.ndarray, seed: int = 3, blur: float = 0.8):
@@ -100,3 +100,19 @@ def test_smoothing_evens_out_small_noise_and_keeps_depth_edges():
     np.testing.assert_allclose(out[:, 36:40], 2.0, atol=0.5)  # no bleeding across the edge
     np.testing.assert_allclose(out[:, 40:44], 20.0, atol=0.5)
     np.testing.assert_allclose(smooth_disparity(noisy + 30.0) - 30.0, out, atol=1e-3)  # shift-invariant
+
+
+def test_polish_views_runs_both_parts_on_both_maps_and_each_can_be_off():
+    h, w = 40, 96
+    d_true = np.full((h, w), 5.0, np.float32)
+    left, right = _pair(d_true)
+    rgb_l, rgb_r = (np.repeat(v[:, :, None], 3, axis=2) for v in (left, right))
+    d = d_true + np.float32(0.3)
+    both = polish_views(d, d.copy(), rgb_l, rgb_r)
+    fit_l = refine_subpixel(d, left, right, -1)
+    np.testing.assert_allclose(both[0], smooth_disparity(fit_l), atol=1e-5)
+    np.testing.assert_allclose(both[1], smooth_disparity(refine_subpixel(d, right, left, +1)), atol=1e-5)
+    off = polish_views(d, d, rgb_l, rgb_r, subpixel=False, smooth=0.0)
+    np.testing.assert_array_equal(off[0], d)
+    with pytest.raises(ValueError, match="smooth"):
+        polish_views(d, d, rgb_l, rgb_r, smooth=-1.0)
