@@ -34,7 +34,7 @@ SUBPIXEL_STEP = 0.5  # px, the offsets of the parabola (and the largest move)
 # Mean squared horizontal grey gradient over the window ([0, 1] grey, per px) below which the
 # window is flat: 1e-3 is a mean step of about 8 grey levels of 255 per px.
 MIN_TEXTURE = 1e-3
-SMOOTH_SIGMA = 3.0  # px of disparity: neighbours this far apart in value count half-ish
+SMOOTH_SIGMA = 3.0  # px of disparity: a neighbour this far off in value weighs exp(-1/2) of an equal one
 SMOOTH_DIAMETER = 9  # px, the filter's window
 SMOOTH_SPACE = 3.0  # px, its spatial sigma
 
