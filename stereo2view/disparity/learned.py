@@ -41,7 +41,7 @@ from .model.semidense import (
     upsample_to_input,
 )
 from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
-from .propagation import propagate_views
+from .propagation import channel_mean, propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .subpixel import SMOOTH_SIGMA, polish_views
 from .weights import load_weights
@@ -56,14 +56,6 @@ FINAL_MEDIAN = 5
 # on the dev scenes 3 lowered bad-2 on the four Middlebury sets (M2006 8.25 -> 7.92 %), left
 # KITTI as it was and raised the views a little; wider windows round off thin structures.
 EDGE_MEDIAN = 3
-
-
-def _channel_mean(img: np.ndarray) -> np.ndarray:
-    """``(H, W)`` float32 ``(R + G + B) / 3`` of an ``(H, W, 3)`` float32 image, bit for bit
-    numpy's ``mean(-1)`` (the census greys of the propagation), five times faster at 1080p."""
-    out = np.add(img[..., 0], img[..., 1])
-    np.add(out, img[..., 2], out=out)
-    return np.divide(out, np.float32(3.0), out=out)
 
 
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
@@ -374,7 +366,7 @@ class LearnedBackend:
         ``estimate`` blends)."""
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
         if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
-            g_l, g_r = (_channel_mean(v[y0:y1]) for v in (pair.left, pair.right))
+            g_l, g_r = (channel_mean(v[y0:y1]) for v in (pair.left, pair.right))
             d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
             seeds = None
             if "seed_left" in run:

@@ -38,6 +38,16 @@ import numpy as np
 from .postprocess import lr_check
 from .propagation_kernel import choose_kernel
 
+
+def channel_mean(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 ``(R + G + B) / 3`` of an ``(H, W, 3)`` image: bit for bit numpy's
+    ``mean(-1)`` on float32 (the census greys: their ties must not move), five times faster at
+    1080p."""
+    out = np.add(img[..., 0], img[..., 1], dtype=np.float32)
+    np.add(out, img[..., 2], out=out)
+    return np.divide(out, np.float32(3.0), out=out)
+
+
 CENSUS_RADIUS = 2  # 5x5 signatures: 24 bits
 N_BITS = 4 * CENSUS_RADIUS * (CENSUS_RADIUS + 1)  # 24 bits a signature
 OUTSIDE_BITS = N_BITS // 2  # cost of a match outside the other view (or in its flat margin)

@@ -26,6 +26,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .propagation import channel_mean
+
 __all__ = ["polish_views", "refine_subpixel", "smooth_disparity"]
 
 # Defaults, measured on the dev scenes (the learned chain's final maps, Middlebury 2006 views):
@@ -122,13 +124,6 @@ def smooth_disparity(
     return cv2.bilateralFilter(_check(d), int(diameter), float(sigma), float(sigma_space))
 
 
-def _grey(img: np.ndarray) -> np.ndarray:
-    """``(H, W)`` float32 ``(R + G + B) / 3`` of an ``(H, W, 3)`` image."""
-    out = np.add(img[..., 0], img[..., 1], dtype=np.float32)
-    np.add(out, img[..., 2], out=out)
-    return np.divide(out, np.float32(3.0), out=out)
-
-
 def polish_views(
     d_left: np.ndarray,
     d_right: np.ndarray,
@@ -143,7 +138,7 @@ def polish_views(
     if smooth < 0:
         raise ValueError(f"smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
     if subpixel:
-        g_l, g_r = _grey(left), _grey(right)
+        g_l, g_r = channel_mean(left), channel_mean(right)
         d_left, d_right = refine_subpixel(d_left, g_l, g_r, -1), refine_subpixel(d_right, g_r, g_l, +1)
     if smooth:
         d_left, d_right = smooth_disparity(d_left, smooth), smooth_disparity(d_right, smooth)

@@ -297,12 +297,12 @@ def test_edge_median_moves_a_fattened_rim_onto_the_colour_edge(backend, monkeypa
 def test_the_census_greys_are_numpys_channel_mean_bit_for_bit():
     """The propagation's census compares greys, so its ties must not move: the fast channel mean
     equals ``mean(-1)`` exactly (OpenCV's weighted sum does not, and moved dev bad-2 by 0.1 pp)."""
-    from stereo2view.disparity.learned import _channel_mean
+    from stereo2view.disparity.propagation import channel_mean
 
     rng = np.random.default_rng(0)
     img = (rng.integers(0, 256, (64, 80, 3)) / 255.0).astype(np.float32)
-    np.testing.assert_array_equal(_channel_mean(img), img.mean(-1))
-    assert _channel_mean(img).dtype == np.float32
+    np.testing.assert_array_equal(channel_mean(img), img.mean(-1))
+    assert channel_mean(img).dtype == np.float32
 
 
 def test_views_with_nan_give_finite_maps():
