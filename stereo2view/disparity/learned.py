@@ -365,8 +365,10 @@ class LearnedBackend:
         hysteresis; ``carry_*``: its maps), occlusion fill, median and confidence (the numpy arrays
         ``estimate`` blends)."""
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
+        # The views' greys (5 ms a view at 1080p): the propagation's census and the sub-pixel fit
+        # compare them.
+        g_l, g_r = (channel_mean(v[y0:y1]) for v in (pair.left, pair.right))
         if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
-            g_l, g_r = (channel_mean(v[y0:y1]) for v in (pair.left, pair.right))
             d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
             seeds = None
             if "seed_left" in run:
@@ -407,7 +409,7 @@ class LearnedBackend:
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
         if self.subpixel or self.smooth:  # local (windows of <= 9 px): the shared rows cover them
             run["d_left"], run["d_right"] = self._polish(
-                run["d_left"].cpu().numpy(), run["d_right"].cpu().numpy(), pair.left[y0:y1], pair.right[y0:y1]
+                run["d_left"].cpu().numpy(), run["d_right"].cpu().numpy(), g_l, g_r
             )
         # The confidence describes the final maps: r times their left-right agreement.
         run["r_left"], run["r_right"] = confidence_from_lr_torch(
@@ -416,11 +418,11 @@ class LearnedBackend:
         return {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
 
     def _polish(
-        self, d_l: np.ndarray, d_r: np.ndarray, left: np.ndarray, right: np.ndarray
+        self, d_l: np.ndarray, d_r: np.ndarray, g_l: np.ndarray, g_r: np.ndarray
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both ``(h, W)`` maps after the sub-pixel polish (:func:`.subpixel.polish_views`), as
-        tensors on the backend's device."""
-        d_l, d_r = polish_views(d_l, d_r, left, right, self.subpixel, self.smooth)
+        """Both ``(h, W)`` maps after the sub-pixel polish (:func:`.subpixel.polish_views`; the
+        views' greys ``g_l``/``g_r``), as tensors on the backend's device."""
+        d_l, d_r = polish_views(d_l, d_r, g_l, g_r, self.subpixel, self.smooth)
         return torch.from_numpy(d_l).to(self.device), torch.from_numpy(d_r).to(self.device)
 
     def estimate(

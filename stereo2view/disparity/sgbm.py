@@ -26,6 +26,7 @@ from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .edge_median import edge_weighted_median_views
 from .postprocess import confidence_from_lr, fill_from_background, lr_check
+from .propagation import channel_mean
 from .subpixel import polish_views
 
 logger = logging.getLogger(__name__)
@@ -201,7 +202,8 @@ class SGBMBackend:
         if self.edge_median:
             filled = edge_weighted_median_views(*filled, pair.left, pair.right, self.edge_median)
         if self.subpixel or self.smooth:
-            polished = polish_views(*filled, pair.left, pair.right, self.subpixel, self.smooth)
+            g_l, g_r = (channel_mean(v) for v in (pair.left, pair.right)) if self.subpixel else (None, None)
+            polished = polish_views(*filled, g_l, g_r, self.subpixel, self.smooth)
             filled = tuple(np.clip(d, drange.dmin, drange.dmax) for d in polished)
         return Disparity(
             left=filled[0],

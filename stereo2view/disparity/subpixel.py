@@ -26,8 +26,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .propagation import channel_mean
-
 __all__ = ["polish_views", "refine_subpixel", "smooth_disparity"]
 
 # Defaults, measured on the dev scenes (the learned chain's final maps, Middlebury 2006 views):
@@ -127,19 +125,22 @@ def smooth_disparity(
 def polish_views(
     d_left: np.ndarray,
     d_right: np.ndarray,
-    left: np.ndarray,
-    right: np.ndarray,
+    grey_left: np.ndarray | None,
+    grey_right: np.ndarray | None,
     subpixel: bool = True,
     smooth: float = SMOOTH_SIGMA,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both ``(H, W)`` maps of a pair (left- and right-referenced, px) after
-    :func:`refine_subpixel` (when ``subpixel``) and :func:`smooth_disparity` (``smooth``: its
-    disparity sigma, 0 = off); ``left``/``right``: the ``(H, W, 3)`` views in ``[0, 1]``."""
+    :func:`refine_subpixel` (when ``subpixel``; ``grey_left``/``grey_right``: the views' ``(H, W)``
+    greys, which only it needs) and :func:`smooth_disparity` (``smooth``: its disparity sigma,
+    0 = off)."""
     if smooth < 0:
         raise ValueError(f"smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
     if subpixel:
-        g_l, g_r = channel_mean(left), channel_mean(right)
-        d_left, d_right = refine_subpixel(d_left, g_l, g_r, -1), refine_subpixel(d_right, g_r, g_l, +1)
+        if grey_left is None or grey_right is None:
+            raise ValueError("the sub-pixel fit needs the greys of both views")
+        d_left = refine_subpixel(d_left, grey_left, grey_right, -1)
+        d_right = refine_subpixel(d_right, grey_right, grey_left, +1)
     if smooth:
         d_left, d_right = smooth_disparity(d_left, smooth), smooth_disparity(d_right, smooth)
     return d_left, d_right

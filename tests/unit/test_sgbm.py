@@ -137,6 +137,7 @@ def test_middlebury_aloe_bad2(dev_data):
 def test_the_sub_pixel_polish_is_an_option_off_by_default():
     """``--model-option subpixel=true smooth=3``: the filled maps through the learned chain's
     sub-pixel polish, kept within the range; the default (the baseline) leaves them as they are."""
+    from stereo2view.disparity.propagation import channel_mean
     from stereo2view.disparity.subpixel import polish_views
 
     pair, _, _ = layered_pair(-4, 6)
@@ -144,7 +145,8 @@ def test_the_sub_pixel_polish_is_an_option_off_by_default():
     plain = SGBMBackend().estimate(pair, r)
     polished = SGBMBackend(subpixel=True, smooth=3.0).estimate(pair, r)
     assert not SGBMBackend().subpixel and SGBMBackend().smooth == 0.0
-    want = polish_views(plain.left, plain.right, pair.left, pair.right, True, 3.0)
+    greys = channel_mean(pair.left), channel_mean(pair.right)
+    want = polish_views(plain.left, plain.right, *greys, True, 3.0)
     np.testing.assert_array_equal(polished.left, np.clip(want[0], r.dmin, r.dmax))
     np.testing.assert_array_equal(polished.right, np.clip(want[1], r.dmin, r.dmax))
     assert not np.array_equal(polished.left, plain.left)

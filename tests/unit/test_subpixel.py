@@ -106,13 +106,12 @@ def test_polish_views_runs_both_parts_on_both_maps_and_each_can_be_off():
     h, w = 40, 96
     d_true = np.full((h, w), 5.0, np.float32)
     left, right = _pair(d_true)
-    rgb_l, rgb_r = (np.repeat(v[:, :, None], 3, axis=2) for v in (left, right))
     d = d_true + np.float32(0.3)
-    both = polish_views(d, d.copy(), rgb_l, rgb_r)
+    both = polish_views(d, d.copy(), left, right)
     fit_l = refine_subpixel(d, left, right, -1)
     np.testing.assert_allclose(both[0], smooth_disparity(fit_l), atol=1e-5)
     np.testing.assert_allclose(both[1], smooth_disparity(refine_subpixel(d, right, left, +1)), atol=1e-5)
-    off = polish_views(d, d, rgb_l, rgb_r, subpixel=False, smooth=0.0)
+    off = polish_views(d, d, None, None, subpixel=False, smooth=0.0)
     np.testing.assert_array_equal(off[0], d)
     with pytest.raises(ValueError, match="smooth"):
-        polish_views(d, d, rgb_l, rgb_r, smooth=-1.0)
+        polish_views(d, d, left, right, smooth=-1.0)
