@@ -19,7 +19,7 @@ __all__ = ["blend_warps"]
 
 
 def blend_warps(
-    left: WarpResult, right: WarpResult, position: float, agree_tol: float = 1.0
+    left: WarpResult, right: WarpResult, position: float, agree_tol: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Combine the two warps into one view.
 
@@ -28,7 +28,8 @@ def blend_warps(
         right: the right view warped to ``position``.
         position: view position ``p``; the left warp is weighted by ``clip(1 - p, 0, 1)`` and the
             right one by ``clip(p, 0, 1)``, each times its per-pixel source weight.
-        agree_tol: warped disparities within this (px) are the same surface and are mixed;
+        agree_tol: warped disparities within this (px) are the same surface and are mixed
+            (:attr:`.views.SynthesisConfig.agree_tol`);
             otherwise the nearer (larger ``d``) surface is taken.
 
     Returns:

@@ -47,9 +47,15 @@ class SynthesisConfig:
       filling across, and the step is a depth edge).
     * ``edge_dilate``: pixels within this distance of a depth edge get ``edge_weight``.
     * ``edge_weight``: source weight of those pixels in ``(0, 1]`` (1 = no edge handling); the other
-      view wins where it sees the same surface with a better weight.
+      view dominates where it sees the same surface with a better weight.
     * ``z_tol``: soft z-buffer tolerance, px of disparity.
     * ``agree_tol``: warped disparities of the two views within this are mixed, else nearer wins.
+      ``agree_tol`` 2 and ``edge_weight`` 0.2 (from 1 and 0.05; fourteenth session): the two
+      views' samples of a surface are averaged more often, which evens out the maps' sub-pixel
+      noise. On the dev scenes (Middlebury 2006, views at -0.25, 0.25, 0.5, 0.75, 1.25) every
+      position gained with every source: GT +0.01..+0.20 dB, sgbm +0.01..+0.12, learned
+      +0.07..+0.19 (view3: sgbm 35.62 -> 35.68, learned 35.77 -> 35.88); the gain is flat over 2-4 px and
+      0.1-0.3, so neither value is a fine tuning.
     * ``hole_fill``: ``"background"`` or ``"inpaint"`` (see :func:`.holes.fill_holes`).
     * ``hole_blend``: vertical smoothing half-size of background-filled holes (4: on the dev
       scenes +0.03 dB at -0.25 / 1.25 against 2, the middle view unchanged to 0.001 dB).
@@ -68,9 +74,9 @@ class SynthesisConfig:
 
     edge_tol: float = 1.0
     edge_dilate: int = 1
-    edge_weight: float = 0.05
+    edge_weight: float = 0.2
     z_tol: float = 0.5
-    agree_tol: float = 1.0
+    agree_tol: float = 2.0
     hole_fill: str = "background"
     hole_blend: int = 4
     confidence_floor: float = 1.0

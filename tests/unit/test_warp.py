@@ -82,7 +82,7 @@ def test_blend_mixes_agreeing_takes_single_and_nearer():
 
     left = WarpResult(a, one, d, lh)
     right = WarpResult(b, one, dr, rh)
-    image, holes, depth = blend_warps(left, right, 0.25)
+    image, holes, depth = blend_warps(left, right, 0.25, agree_tol=1.0)
     np.testing.assert_allclose(image[0, :, 0], [0.75 * 0.2 + 0.25 * 0.6, 0.2, 0.6, 0.6], atol=1e-6)
     assert not holes.any() and depth[0, 3] == 5.0
 
