@@ -164,3 +164,17 @@ def test_extrapolation_trims_the_mixed_background_pixel_beside_a_disocclusion():
         assert v.holes.any()
     assert np.allclose(holes_fill[0], 0.6)  # the seam copied across the hole
     assert np.allclose(holes_fill[1], 0.2)  # the background behind it
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_views_that_agree_within_two_px_are_mixed_by_default(engine):
+    """Two views of one flat surface whose maps differ by 1.5 px (noise of an estimate): by default
+    the middle view averages both (``agree_tol`` 2 px); with 1 px the nearer map's view wins."""
+    h, w = 6, 40
+    pair = StereoPair(np.full((h, w, 3), 0.2, np.float32), np.full((h, w, 3), 0.6, np.float32))
+    disp = make_disp(np.full((h, w), 4.0, np.float32), np.full((h, w), 5.5, np.float32))
+    inner = (slice(None), slice(10, 30))  # both warps cover it
+    mixed = synthesize_view(pair, disp, 0.5, SynthesisConfig(engine=engine)).image[inner]
+    np.testing.assert_allclose(mixed, 0.4, atol=1e-5)
+    nearer = synthesize_view(pair, disp, 0.5, SynthesisConfig(engine=engine, agree_tol=1.0)).image[inner]
+    np.testing.assert_allclose(nearer, 0.6, atol=1e-5)
