@@ -38,7 +38,7 @@ from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.edge_median import edge_weighted_median_views
 from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
-from stereo2view.disparity.propagation import propagate_views
+from stereo2view.disparity.propagation import channel_mean, propagate_views
 from stereo2view.heap import retain_freed_memory
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -112,7 +112,7 @@ def main() -> None:
         )
         f_l, f_r = (m.numpy() for m in fill_inconsistent(d_l[:h, :w], d_r[:h, :w], be.lr_tol, *be.speckles))
         t_edge = _best(lambda: edge_weighted_median_views(f_l, f_r, pair.left, pair.right), a.repeat)
-        g_l, g_r = pair.left.mean(-1), pair.right.mean(-1)
+        g_l, g_r = channel_mean(pair.left), channel_mean(pair.right)  # the backend's greys
         t_polish = _best(lambda: be._polish(f_l, f_r, g_l, g_r), a.repeat)
         n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
         seeds = tuple(upsample_to_input(r, h, w)[0][0].float().numpy() for r in (reg_l, reg_r))

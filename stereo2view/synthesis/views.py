@@ -54,8 +54,8 @@ class SynthesisConfig:
       views' samples of a surface are averaged more often, which evens out the maps' sub-pixel
       noise. On the dev scenes (Middlebury 2006, views at -0.25, 0.25, 0.5, 0.75, 1.25) every
       position gained with every source: GT +0.01..+0.20 dB, sgbm +0.01..+0.12, learned
-      +0.07..+0.19 (view3: sgbm 35.62 -> 35.68, learned 35.77 -> 35.88); the gain is flat over 2-4 px and
-      0.1-0.3, so neither value is a fine tuning.
+      +0.07..+0.19 (view3: sgbm 35.62 -> 35.68, learned 35.77 -> 35.88); the gain is flat over
+      2-4 px and 0.1-0.3, so neither value is a fine tuning.
     * ``hole_fill``: ``"background"`` or ``"inpaint"`` (see :func:`.holes.fill_holes`).
     * ``hole_blend``: vertical smoothing half-size of background-filled holes (4: on the dev
       scenes +0.03 dB at -0.25 / 1.25 against 2, the middle view unchanged to 0.001 dB).
