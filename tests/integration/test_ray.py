@@ -64,7 +64,10 @@ def _kill_one_writer(writing: Callable[[], Iterable[Path]], killed: list[int], d
         for f in writing():
             m = re.match(r"\.seg_(\d+)\.(\d+)\.part", f.name)
             if m and int(m.group(1)) >= 1:
-                os.kill(int(m.group(2)), signal.SIGKILL)
+                try:
+                    os.kill(int(m.group(2)), signal.SIGKILL)
+                except ProcessLookupError:  # that worker ended between the listing and the kill
+                    continue
                 killed.append(int(m.group(1)))
                 return
         time.sleep(0.005)
