@@ -1,7 +1,8 @@
 """How well one view plus the disparity explains the other view of a real stereo photo (no GT).
 
     python benchmarks/photo_consistency.py [--inputs PATH ...] [--video-frames 3] [--scale 0.5]
-        [--datasets middlebury2006 ...] [--backends sgbm learned] [--json out.json]
+        [--datasets middlebury2006 ...] [--backends sgbm learned learned:work_pixels=518400]
+        [--json out.json]
 
 For real 3D photos and clips there is no ground truth, but the other view is a real image: a map
 that is right predicts it. Per pair and backend (the range: the dataset's default, else the
@@ -42,6 +43,7 @@ from stereo2view.evaluation.datasets import iter_samples
 from stereo2view.evaluation.image_metrics import psnr
 from stereo2view.evaluation.view_eval import gt_disparity
 from stereo2view.io.source import open_stereo_source
+from stereo2view.settings import parse_options
 from stereo2view.synthesis.warp import forward_warp
 from stereo2view.types import Disparity, DisparityRange, StereoPair
 
@@ -104,6 +106,12 @@ def real_pairs(paths: list[Path], video_frames: int, scale: float) -> list[Item]
     return out
 
 
+def backend_from_spec(spec: str):
+    """``NAME[:KEY=VALUE,...]`` -> the registered backend ``NAME`` made with those options."""
+    name, _, opts = spec.partition(":")
+    return create_backend(name, **parse_options([o for o in opts.split(",") if o]))
+
+
 KEYS = ("right_from_left", "left_from_right", "right_forward", "forward_cover")
 
 
@@ -128,7 +136,13 @@ def main() -> int:
     ap.add_argument("--video-frames", type=int, default=3)
     ap.add_argument("--scale", type=float, default=1.0, help="resize the real pairs first")
     ap.add_argument("--datasets", nargs="*", default=["middlebury2006"])
-    ap.add_argument("--backends", nargs="+", default=["sgbm", "learned"])
+    ap.add_argument(
+        "--backends",
+        nargs="+",
+        default=["sgbm", "learned"],
+        metavar="NAME[:KEY=VALUE,...]",
+        help="backends, each with its options (e.g. learned:work_pixels=518400); the spec is its label",
+    )
     ap.add_argument("--json", type=Path, help="write the results here too")
     args = ap.parse_args()
     sizes: dict[str, dict] = {}
@@ -137,7 +151,7 @@ def main() -> int:
         for s in iter_samples(ds):
             gt = gt_disparity(s) if s.gt_right is not None else None
             items.append((f"{ds}/{s.name}", s.pair, s.default_range, gt))
-    backends = {name: create_backend(name) for name in args.backends}
+    backends = {spec: backend_from_spec(spec) for spec in args.backends}
     per: dict[str, dict] = {}
     for name, pair, drange, gt in items:
         sizes[name] = {"size": [pair.width, pair.height], "range": [drange.dmin, drange.dmax]}

@@ -57,6 +57,13 @@ def main() -> None:
         action="store_true",
         help="the learned backends without the previous frame's maps (their cost, measured)",
     )
+    ap.add_argument(
+        "--model-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword argument of the backend, repeatable (as the CLI's; e.g. work_pixels=518400)",
+    )
     a = ap.parse_args()
     if not a.system_malloc:
         from stereo2view.heap import retain_freed_memory
@@ -71,6 +78,8 @@ def main() -> None:
     clip = make_clip(a.work / f"m1080_{a.frames}_SBS.mp4", a.frames)
     out = a.work / f"out_{a.model}"
     flags = {"range": tuple(a.range), "model": a.model, "temporal_prior": not a.no_temporal_prior}
+    if a.model_option:
+        flags["options"] = a.model_option
     cfg = build_config([clip], flags, preset=a.preset, output=out)
     t0 = time.perf_counter()
     res = run(cfg)
@@ -85,6 +94,7 @@ def main() -> None:
                 "frames": n,
                 "model": a.model,
                 "preset": a.preset,
+                "model_options": a.model_option,
                 "range": list(a.range),
                 "system_malloc": a.system_malloc,
                 "temporal_prior": not a.no_temporal_prior,

@@ -108,12 +108,13 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     s.add_argument("--repeat", type=int, default=3, help="timed runs after one untimed warm-up (default 3)")
     s.add_argument("--no-trace-memory", action="store_true", help="skip the tracemalloc warm-up run")
+    _model_option(s)
     for sp in (d, v, s):
         sp.set_defaults(func=run)
     return p
 
 
-def _common(p: argparse.ArgumentParser) -> None:
+def _model_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--model-option",
         action="append",
@@ -121,6 +122,10 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="MODEL.KEY=VALUE",
         help="keyword argument of one backend, repeatable (e.g. learned.edge_median=0, sgbm.block_size=7)",
     )
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    _model_option(p)
     p.add_argument("--sample", nargs="+", metavar="NAME", help="only these samples (e.g. Aloe Cloth1)")
     p.add_argument("--data-root", help="folder holding the dataset folders")
     p.add_argument("--json", action="store_true", help="print the full result as JSON instead of tables")
@@ -276,7 +281,13 @@ def compute(args: argparse.Namespace) -> dict[str, Any]:
         )
     w, h = args.size
     return benchmark_backend(
-        args.model, w, h, user_range(*args.range), args.repeat, trace_memory=not args.no_trace_memory
+        args.model,
+        w,
+        h,
+        user_range(*args.range),
+        args.repeat,
+        trace_memory=not args.no_trace_memory,
+        backend_kwargs=kwargs.get(args.model),
     )
 
 

@@ -45,6 +45,14 @@ from .propagation import channel_mean, propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .subpixel import SMOOTH_SIGMA, polish_views
 from .weights import load_weights
+from .work_scale import (
+    downscale_pair,
+    downscale_prior,
+    downscale_range,
+    upscale_map,
+    work_scale_for,
+    work_size,
+)
 
 log = logging.getLogger(__name__)
 
@@ -226,7 +234,12 @@ class LearnedBackend:
     same block matching at full resolution first (dev bad-2 lower on all five sets, Middlebury
     2006 8.25 -> 8.07 %, KITTI D1 2.19 -> 2.21; about 1.5 s more a 1080p frame). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
-    memory stays bounded at 4K.
+    memory stays bounded at 4K. ``work_scale`` (0 < s <= 1) and ``work_pixels`` (a cap on the
+    working frame's pixels, 0 = none; the ``fast`` preset: 960 x 540): the chain up to the medians
+    runs on the frame resized to the smaller of the two (:mod:`.work_scale`), its maps come back
+    to input px by nearest neighbour, then the edge median and the sub-pixel polish run once at
+    full resolution (a 1080p frame at 0.5: 0.73 s instead of 2.65 s; dev bad-2 of scenes halved
+    13.2 % against 7.8 % on Middlebury 2006, sgbm halved 14.0 %).
     """
 
     name = "learned"
@@ -254,7 +267,11 @@ class LearnedBackend:
         edge_median: int = EDGE_MEDIAN,
         subpixel: bool = True,
         smooth: float = SMOOTH_SIGMA,
+        work_scale: float = 1.0,
+        work_pixels: int = 0,
     ) -> None:
+        work_scale_for(64, 64, work_scale, work_pixels)  # checks both
+        self.work_scale, self.work_pixels = float(work_scale), int(work_pixels)
         self.narrow_range, self.block_matching = narrow_range, block_matching
         if smooth < 0:
             raise ValueError(f"smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
@@ -360,6 +377,7 @@ class LearnedBackend:
         drange: DisparityRange,
         margins: tuple[int, int],
         prior: TemporalPrior | None,
+        polish: bool = True,
     ) -> dict[str, np.ndarray]:
         """Final input-scale maps of rows ``[y0, y1)``: network, propagation (with the ``prior``'s
         hysteresis; ``carry_*``: its maps), occlusion fill, median and confidence (the numpy arrays
@@ -398,7 +416,7 @@ class LearnedBackend:
             run["d_left"], run["d_right"] = (
                 median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
             )
-        if self.edge_median:  # local: the strips' shared rows cover its window
+        if polish and self.edge_median:  # local: the strips' shared rows cover its window
             maps = edge_weighted_median_views(
                 run["d_left"].cpu().numpy(),
                 run["d_right"].cpu().numpy(),
@@ -407,7 +425,7 @@ class LearnedBackend:
                 self.edge_median,
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
-        if self.subpixel or self.smooth:  # local (windows of <= 9 px): the shared rows cover them
+        if polish and (self.subpixel or self.smooth):  # local (windows <= 9 px): shared rows cover them
             run["d_left"], run["d_right"] = self._polish(
                 run["d_left"].cpu().numpy(), run["d_right"].cpu().numpy(), g_l, g_r
             )
@@ -443,6 +461,42 @@ class LearnedBackend:
         h, w = pair.height, pair.width
         if prior is not None and prior.shape != (h, w):
             raise ValueError(f"prior {prior.shape} does not match the pair {h}x{w}")
+        hs, ws = work_size(h, w, work_scale_for(h, w, self.work_scale, self.work_pixels))
+        if (hs, ws) == (h, w):
+            return self._estimate_native(pair, drange, prior)
+        # The chain to the medians at the working size; the edge median and the sub-pixel polish
+        # once, at full resolution (dev bad-2 at scale 0.5 lower on 4 of 5 sets than both times).
+        sx = ws / w
+        small_prior = None if prior is None else downscale_prior(prior, hs, ws, sx)
+        disp, carry = self._estimate_native(
+            downscale_pair(pair, hs, ws), downscale_range(drange, sx), small_prior, polish=False
+        )
+        d_l, d_r = (upscale_map(m, h, w, sx) for m in (disp.left, disp.right))
+        if self.edge_median:  # the depth edges onto the full-resolution colour edges
+            d_l, d_r = edge_weighted_median_views(d_l, d_r, pair.left, pair.right, self.edge_median)
+        if self.subpixel or self.smooth:  # sub-pixel values of the full-resolution views
+            d_l, d_r = polish_views(
+                d_l, d_r, channel_mean(pair.left), channel_mean(pair.right), self.subpixel, self.smooth
+            )
+        up = Disparity(
+            left=np.clip(d_l, drange.dmin, drange.dmax).astype(np.float32, copy=False),
+            right=np.clip(d_r, drange.dmin, drange.dmax).astype(np.float32, copy=False),
+            confidence=upscale_map(disp.confidence, h, w),
+            valid=upscale_map(disp.valid, h, w),
+            confidence_right=upscale_map(disp.confidence_right, h, w),
+            valid_right=upscale_map(disp.valid_right, h, w),
+            range=drange,
+            backend=self.name,
+            version=self.version,
+        )
+        return up, TemporalPrior(upscale_map(carry.left, h, w, sx), upscale_map(carry.right, h, w, sx))
+
+    def _estimate_native(
+        self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None, polish: bool = True
+    ) -> tuple[Disparity, TemporalPrior]:
+        """:meth:`estimate_with_carry` at ``pair``'s own resolution (in row strips above
+        ``max_pixels``); ``polish=False``: without the edge median and the sub-pixel polish."""
+        h, w = pair.height, pair.width
         rows = max(64, self.max_pixels // max(w, 1))
         strips = row_strips(h, rows, self.overlap)
         # Flat margins of the whole frame (not per strip): matches there count as outside the view.
@@ -451,14 +505,14 @@ class LearnedBackend:
         if len(strips) == 1:  # the whole frame: its maps as they are, no blend buffers
             out = {
                 k: v.astype(np.float32, copy=False)
-                for k, v in self._strip(pair, 0, h, drange, margins, prior).items()
+                for k, v in self._strip(pair, 0, h, drange, margins, prior, polish).items()
             }
         else:
             acc: dict[str, np.ndarray] = {}
             weight = np.zeros((h, 1), np.float32)
             for y0, y1 in strips:
                 wy = _strip_weights(y0, y1, h, min(self.overlap, rows // 2))[:, None]
-                for k, v in self._strip(pair, y0, y1, drange, margins, prior).items():
+                for k, v in self._strip(pair, y0, y1, drange, margins, prior, polish).items():
                     if k not in acc:
                         acc[k] = np.zeros((h, w), np.float32)
                     acc[k][y0:y1] += wy * v.astype(np.float32)

@@ -41,6 +41,7 @@ def test_presets_command_lists_what_each_sets(cli):
     assert "--range 0 320" in by_name["middlebury"]
     assert "--positions 0.25 0.75" in by_name["comfort"]
     assert "--pack quilt" in by_name["lookingglass"]
+    assert "--model learned --model-option work_pixels=518400" in by_name["fast"]
     r = cli("presets", "kitti")
     assert r.rc == 0 and "0 192" in r.stdout
     r = cli("presets", "nope")

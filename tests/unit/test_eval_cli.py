@@ -5,6 +5,7 @@ import json
 import pytest
 from stereo2view.cli import eval_cmd
 
+from stereo2view.errors import S2VError
 from stereo2view.evaluation.datasets import dataset_available
 
 
@@ -25,6 +26,15 @@ def test_speed_json(capsys):
     assert args.func(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["size"] == [64, 40] and len(out["seconds"]) == 1 and out["peak_rss_mib"] > 0
+
+
+def test_speed_takes_backend_options(capsys):
+    base = ["eval", "speed", "--size", "64x40", "--range", "-6", "6", "--repeat", "1", "--no-trace-memory"]
+    args = eval_cmd.parse_args([*base, "--model-option", "sgbm.block_size=7"])
+    assert args.func(args) == 0 and json.loads(capsys.readouterr().out)["model"] == "sgbm"
+    args = eval_cmd.parse_args([*base, "--model-option", "sgbm.block_size=-3"])
+    with pytest.raises(S2VError, match="block_size"):
+        args.func(args)
 
 
 def test_disparity_table_and_json(capsys):
