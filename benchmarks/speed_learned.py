@@ -17,6 +17,9 @@ Prints JSON:
 * ``sgbm_s``: the sgbm backend on the same pair in the same run;
 * with ``--pipeline-frames N``: ``benchmarks/speed_pipeline.py`` on an N-frame 1080p SBS clip for
   ``learned`` and ``sgbm`` (decode, disparity, synthesis of one view pair, encode; per frame);
+* ``fast``: the same for the ``fast`` preset's backend options (``work_pixels``: the chain on a
+  smaller working frame, :mod:`stereo2view.disparity.work_scale`): ``backend_estimate`` and, with
+  ``--pipeline-frames``, its pipeline;
 * ``peak_rss_mib`` of this process.
 """
 
@@ -34,6 +37,7 @@ from pathlib import Path
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from stereo2view.config import load_preset
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.edge_median import edge_weighted_median_views
 from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
@@ -137,6 +141,10 @@ def main() -> None:
     }
     gflop["total"] = sum(gflop.values())
     rates = {"fp32": matmul_rate(torch.float32), "bf16": matmul_rate(torch.bfloat16)}
+    fast_opts = dict(load_preset("fast").settings.get("options", {}))
+    fast = create_backend("learned", weights=a.weights, device="cpu", **fast_opts)
+    fast.estimate(pair, drange)
+    t_fast = _best(lambda: fast.estimate(pair, drange), a.repeat)
     sgbm = create_backend("sgbm")
     sgbm.estimate(pair, drange)
     t_sgbm = _best(lambda: sgbm.estimate(pair, drange), a.repeat)
@@ -161,13 +169,15 @@ def main() -> None:
         "gflop": {k: round(v, 2) for k, v in gflop.items()},
         "matmul_gflops": {k: round(v, 1) for k, v in rates.items()},
         "floor_s_at_bf16_rate": round(gflop["total"] / rates["bf16"], 3),
+        "fast": {"options": fast_opts, "backend_estimate": round(t_fast, 3)},
         "sgbm_s": round(t_sgbm, 3),
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
     if a.pipeline_frames:
         script = Path(__file__).with_name("speed_pipeline.py")
         out["pipeline"] = {}
-        for model in ("learned", "sgbm"):
+        runs = {"learned": ("learned", {}), "sgbm": ("sgbm", {}), "learned_fast": ("learned", fast_opts)}
+        for label, (model, opts) in runs.items():
             r = subprocess.run(
                 [
                     sys.executable,
@@ -179,12 +189,13 @@ def main() -> None:
                     "--range",
                     *map(str, a.range),
                     *(["--system-malloc"] if a.system_malloc else []),
+                    *[f"--model-option={k}={v}" for k, v in opts.items()],
                 ],
                 capture_output=True,
                 text=True,
                 check=True,
             )
-            out["pipeline"][model] = json.loads(r.stdout)
+            out["pipeline"][label] = json.loads(r.stdout)
     text = json.dumps(out, indent=2)
     print(text)
     if a.json:
