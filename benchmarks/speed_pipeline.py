@@ -64,6 +64,7 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="keyword argument of the backend, repeatable (as the CLI's; e.g. work_pixels=518400)",
     )
+    ap.add_argument("--encoder-preset", default=None, help="x264 preset (the CLI's --encoder-preset)")
     a = ap.parse_args()
     if not a.system_malloc:
         from stereo2view.heap import retain_freed_memory
@@ -80,6 +81,8 @@ def main() -> None:
     flags = {"range": tuple(a.range), "model": a.model, "temporal_prior": not a.no_temporal_prior}
     if a.model_option:
         flags["options"] = a.model_option
+    if a.encoder_preset:
+        flags["encoder_preset"] = a.encoder_preset
     cfg = build_config([clip], flags, preset=a.preset, output=out)
     t0 = time.perf_counter()
     res = run(cfg)
@@ -95,6 +98,7 @@ def main() -> None:
                 "model": a.model,
                 "preset": a.preset,
                 "model_options": a.model_option,
+                "encoder_preset": cfg.output.encoder_preset,
                 "range": list(a.range),
                 "system_malloc": a.system_malloc,
                 "temporal_prior": not a.no_temporal_prior,

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from .disparity.autorange import DEFAULT_RANGE, NARROW_FACTOR, default_range
 from .displays import DISPLAYS, QUILT_FITS
 from .errors import RangeError, S2VError
-from .io import BAD_FRAME_POLICIES
+from .io import BAD_FRAME_POLICIES, MAX_CRF, X264_PRESETS
 from .settings import Setting, collect, derived, setting
 from .synthesis.views import SynthesisConfig, evenly_spaced_positions
 from .types import DisparityRange
@@ -498,12 +498,27 @@ class OutputConfig(_Checked):
         help="number of the first source frame in per-frame file names of videos and images "
         "(e.g. 1001); frame folders keep their plates' numbers",
     )
+    crf: int = setting(
+        18,
+        minimum=0,
+        metavar="N",
+        help="H.264 quality of video outputs, 0 (lossless) .. 51 (lower is better and larger; "
+        "about 6 more halves the size); the mpeg4 fallback ignores it",
+    )
+    encoder_preset: str = setting(
+        "medium",
+        choices=X264_PRESETS,
+        help="x264 speed preset of video outputs: faster presets encode sooner into larger files "
+        "at the same --crf",
+    )
     path_is_folder: bool = False  # -o given with a trailing slash: a folder, whatever its name
 
     def __post_init__(self) -> None:
         if self.path is not None:
             object.__setattr__(self, "path", Path(self.path))
         super().__post_init__()
+        if self.crf > MAX_CRF:
+            raise S2VError(f"--crf must be 0..{MAX_CRF}, got {self.crf}")
         if self.name is not None:
             from .outputs import name_pattern
 

@@ -100,6 +100,8 @@ class VideoSink(_Base):
             codec=stream.codec,
             stereo=stream.stereo,
             shared=shared,
+            crf=cfg.output.crf,
+            preset=cfg.output.encoder_preset,
         )
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -14,3 +14,18 @@ Modules (imported on demand, so ``import stereo2view.io.layouts`` does not load 
 #: ``InputError`` naming the frame, or ``repeat`` the previous good frame in its place (see
 #: :class:`stereo2view.io.video.VideoReader`). Here, free of PyAV, so that the config can use it.
 BAD_FRAME_POLICIES = ("stop", "repeat")
+
+#: libx264's speed presets (``--encoder-preset``), fastest first, and the top of its ``--crf``
+#: scale (8-bit); here, free of PyAV, for the config.
+X264_PRESETS = (
+    "ultrafast",
+    "superfast",
+    "veryfast",
+    "faster",
+    "fast",
+    "medium",
+    "slow",
+    "slower",
+    "veryslow",
+)
+MAX_CRF = 51

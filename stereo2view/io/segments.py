@@ -123,10 +123,14 @@ class SegmentedVideo:
         codec: str | None = None,
         stereo: str | None = None,
         shared: bool = False,
+        crf: int = 18,
+        preset: str = "medium",
     ) -> None:
         """``shared``: other processes write other segments of this output (``--segment``,
         ``--executor ray``): the parts of a run with the same settings are kept, whatever
-        ``resume`` says, and :meth:`finish` does not join (see :func:`join_parts`)."""
+        ``resume`` says, and :meth:`finish` does not join (see :func:`join_parts`). ``crf`` and
+        ``preset``: the encoder's (:class:`~stereo2view.io.video.VideoWriter`)."""
+        self.crf, self.preset = crf, preset
         self.path, self.info, self.size, self.n = Path(path), info, frame_size, segment_frames
         self.shared = shared
         self.codec = codec  # None: the container's default (see VideoWriter)
@@ -202,6 +206,8 @@ class SegmentedVideo:
                 self.fps,
                 *self.size,
                 codec=self.codec,
+                crf=self.crf,
+                preset=self.preset,
                 stereo=self.stereo,
                 color=self.info.color_tags,
                 sample_aspect=self.info.sample_aspect,

@@ -49,6 +49,33 @@ def test_comfort_preset_keeps_the_packing_fps_and_audio(cli, media, tmp_path):
     assert probe(out) == {"frames": N_FRAMES, "size": (2 * W, H), "fps": Fraction(24), "audio": True}
 
 
+def test_crf_and_encoder_preset_reach_the_encoder(cli, media, tmp_path):
+    outs = {}
+    for crf, preset in ((12, "medium"), (40, "ultrafast")):
+        out = tmp_path / f"o_{crf}.mp4"
+        r = cli(
+            media["sbs_video"],
+            *RANGE,
+            "--positions",
+            "0.5",
+            "--crf",
+            crf,
+            "--encoder-preset",
+            preset,
+            "-o",
+            out,
+        )
+        assert r.rc == 0, r.stderr
+        outs[crf] = out.read_bytes()
+    # x264 writes its settings into the stream (an SEI message): the file says what it got
+    assert b" crf=12.0 " in outs[12] and b" crf=40.0 " in outs[40]
+    assert b" subme=0 " in outs[40] and b" subme=7 " in outs[12]  # ultrafast's and medium's
+    assert len(outs[40]) < 0.5 * len(outs[12])
+    assert probe(tmp_path / "o_40.mp4")["frames"] == N_FRAMES
+    r = cli(media["sbs_video"], *RANGE, "--crf", "60", "-o", tmp_path / "bad.mp4")
+    assert r.rc != 0 and "--crf must be 0..51" in r.stderr and "Traceback" not in r.stderr
+
+
 @pytest.mark.parametrize(
     "pack,size", [("sbs", (2 * W, H)), ("hsbs", (W, H)), ("tab", (W, 2 * H)), ("htab", (W, H))]
 )
