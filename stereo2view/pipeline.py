@@ -33,7 +33,8 @@ from .analysis import frame_disparities
 from .config import PipelineConfig
 from .convergence import auto_convergence, budget_positions, shift_view, view_shift
 from .disparity.autorange import estimate_range, sample_selection, stereo_evidence
-from .disparity.base import DisparityBackend, backend_accepts, create_backend
+from .disparity.base import DisparityBackend, backend_accepts, backend_default, create_backend
+from .disparity.vertical import MIN_OFFSET, RowOffset, fit_row_offset
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
 from .io.segments import segment_count
@@ -270,10 +271,14 @@ class Settled:
     """What the sampled frames decide for a run, made final: the search range (``--range auto``)
     and, where views are written, ``views``: the view positions (after ``--max-parallax``) and the
     convergence in px (``--convergence``, ``0.0`` when not given). :func:`prepare` settles them
-    once for all the workers of a distributed run."""
+    once for all the workers of a distributed run. ``rows_fitted``: the backend undoes the right
+    view's vertical misalignment (``align_rows``), and ``row_offset`` is the one fitted to the
+    sampled frames (``None``: none to undo), for every frame (:mod:`.disparity.vertical`)."""
 
     range: DisparityRange
     views: tuple[tuple[float, ...], float] | None = None
+    row_offset: RowOffset | None = None
+    rows_fitted: bool = False
 
     def apply(self, cfg: PipelineConfig) -> PipelineConfig:
         """``cfg`` with these values: what a run renders with and its resume guard hashes (the
@@ -293,14 +298,30 @@ def _settle(cfg: PipelineConfig, info: SourceInfo, plan: OutputPlan) -> Settled:
     (:func:`check_stereo`), needs them."""
     v = cfg.views
     shaping = bool(plan.streams) and (v.convergence == "auto" or v.max_parallax is not None)
-    need = info.layout_source == "aspect ratio" or cfg.disparity.range is None or shaping
+    aligns = _aligns_rows(cfg)
+    need = info.layout_source == "aspect ratio" or cfg.disparity.range is None or shaping or aligns
     samples = _sample_pairs(cfg, info) if need else None
     if samples is not None:
         check_stereo(info, samples)
     drange = search_range(cfg, info, samples)
+    rows: dict = {}
+    if aligns and samples:
+        offset = fit_row_offset(samples)
+        if offset is not None and offset.largest < MIN_OFFSET:
+            offset = None
+        log.info("right view's rows: %s", f"realigned, {offset}" if offset else "aligned (nothing to undo)")
+        rows = {"row_offset": offset, "rows_fitted": True}
     if not plan.streams:
-        return Settled(drange)
-    return Settled(drange, depth_controls(cfg, info, v.positions, samples or []))
+        return Settled(drange, **rows)
+    return Settled(drange, depth_controls(cfg, info, v.positions, samples or []), **rows)
+
+
+def _aligns_rows(cfg: PipelineConfig) -> bool:
+    """Whether the configured backend undoes vertical misalignment (its ``align_rows``)."""
+    d = cfg.disparity
+    if not backend_accepts(d.model, "align_rows"):
+        return False
+    return bool(d.options.get("align_rows", backend_default(d.model, "align_rows")))
 
 
 def prepare(cfg: PipelineConfig) -> tuple[Settled, SourceInfo, OutputPlan]:
@@ -360,6 +381,8 @@ def run(
             first = segments[0] * seg
             end = segments[1] * seg if total is None else min(segments[1] * seg, total)
         settled = settled or _settle(cfg, info, plan)
+        if settled.rows_fitted and hasattr(backend, "fix_row_offset"):
+            backend.fix_row_offset(settled.row_offset)  # one field for the whole run
         cfg = settled.apply(cfg)
         drange = settled.range
         positions, convergence = settled.views or ((), 0.0)

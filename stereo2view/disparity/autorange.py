@@ -32,6 +32,7 @@ __all__ = [
     "DEFAULT_RANGE",
     "RangeEstimate",
     "match_disparities",
+    "matched_points",
     "estimate_range",
     "default_range",
     "sample_selection",
@@ -91,6 +92,8 @@ def _gray_u8(img: np.ndarray, scale: float) -> np.ndarray:
     """``(H, W, 3)`` float32 RGB -> uint8 grey at ``scale``, each image stretched to its own
     1..99 % levels (float/HDR inputs and dark frames still give features)."""
     g = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)  # (H, W) float32
+    if not np.isfinite(g).all():  # NaN or inf samples (EXR, damaged frames): as black
+        g = np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
     if scale != 1.0:
         g = cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     lo, hi = np.percentile(g, (1.0, 99.0))
@@ -129,22 +132,24 @@ def _detect(orb: cv2.ORB, gray: np.ndarray, tiles: tuple[int, int], per_tile: in
     return kps, desc
 
 
-def match_disparities(
+def matched_points(
     pair: StereoPair,
     max_width: int = 1280,
     features: int = 4000,
     ratio: float = 0.8,
     max_dy: float | None = None,
     stats: list[tuple[int, int]] | None = None,
-) -> np.ndarray:
-    """Signed disparities ``x_L - x_R`` (px at input resolution) of sparse matches, ``(N,)`` float32.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sparse matches of ``pair``: left and right points ``(N, 2)`` float32 ``(x, y)`` at input
+    resolution.
 
-    ``pair`` is matched at most ``max_width`` px wide (downscaled, disparities scaled back);
-    about ``features`` ORB points per view, spread over a grid of tiles; a match is kept when it
-    passes Lowe's ratio test (``ratio``), is mutual, and its rows agree within ``max_dy`` px at
-    input resolution (default ``max(1.5, H / 400)``; the pair must be rectified) with
-    ``|d| < W / 2``. ``stats``: ``(kept, mutual matches)`` is appended to it.
+    ``pair`` is matched at most ``max_width`` px wide (downscaled, positions scaled back); about
+    ``features`` ORB points per view, spread over a grid of tiles; a match is kept when it passes
+    Lowe's ratio test (``ratio``), is mutual, and its rows agree within ``max_dy`` px at input
+    resolution (default ``max(1.5, H / 400)``; the pair must be rectified) with ``|d| < W / 2``.
+    ``stats``: ``(kept, mutual matches)`` is appended to it.
     """
+    none = np.zeros((0, 2), np.float32)
     h, w = pair.height, pair.width
     scale = min(1.0, max_width / w)
     if max_dy is None:
@@ -160,7 +165,7 @@ def match_disparities(
     kl, dl = _detect(orb, gl, (cols, rows), per_tile)
     kr, dr = _detect(orb, gr, (cols, rows), per_tile)
     if dl is None or dr is None or len(kl) < 2 or len(kr) < 2:
-        return np.zeros(0, np.float32)
+        return none, none
     bf = cv2.BFMatcher(cv2.NORM_HAMMING)
     fwd = bf.knnMatch(dl, dr, k=2)
     back = {m.queryIdx: m.trainIdx for m in bf.match(dr, dl)}  # right -> best left
@@ -175,13 +180,26 @@ def match_disparities(
         ql.append(m[0].queryIdx)
         tr.append(m[0].trainIdx)
     if not ql:
-        return np.zeros(0, np.float32)
+        return none, none
     a, b = pl[ql] / scale, pr[tr] / scale  # (N, 2) at input resolution
-    d = a[:, 0] - b[:, 0]
-    keep = (np.abs(a[:, 1] - b[:, 1]) <= max_dy) & (np.abs(d) < w / 2)
+    keep = (np.abs(a[:, 1] - b[:, 1]) <= max_dy) & (np.abs(a[:, 0] - b[:, 0]) < w / 2)
     if stats is not None:
         stats.append((int(keep.sum()), len(ql)))
-    return d[keep].astype(np.float32)
+    return a[keep].astype(np.float32), b[keep].astype(np.float32)
+
+
+def match_disparities(
+    pair: StereoPair,
+    max_width: int = 1280,
+    features: int = 4000,
+    ratio: float = 0.8,
+    max_dy: float | None = None,
+    stats: list[tuple[int, int]] | None = None,
+) -> np.ndarray:
+    """Signed disparities ``x_L - x_R`` (px at input resolution) of the sparse matches of
+    :func:`matched_points` (same arguments), ``(N,)`` float32."""
+    a, b = matched_points(pair, max_width, features, ratio, max_dy, stats)
+    return (a[:, 0] - b[:, 0]).astype(np.float32)
 
 
 @dataclass(frozen=True)

@@ -71,3 +71,12 @@ def backend_accepts(name: str, keyword: str) -> bool:
         return False
     params = inspect.signature(_REGISTRY[name][0]).parameters
     return keyword in params
+
+
+def backend_default(name: str, keyword: str):
+    """The default of backend ``name``'s keyword argument ``keyword`` (``None`` when it has none)."""
+    import inspect
+
+    _load_builtin()
+    param = inspect.signature(_REGISTRY[name][0]).parameters.get(keyword) if name in _REGISTRY else None
+    return None if param is None or param.default is inspect.Parameter.empty else param.default

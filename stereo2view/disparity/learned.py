@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import astuple
+from dataclasses import astuple, replace
 from pathlib import Path
 
 import cv2
@@ -44,6 +44,7 @@ from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import channel_mean, propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .subpixel import SMOOTH_SIGMA, polish_views
+from .vertical import RowAlignment, RowOffset, align_right_view, move_rows
 from .weights import load_weights
 from .work_scale import (
     downscale_pair,
@@ -269,7 +270,10 @@ class LearnedBackend:
         smooth: float = SMOOTH_SIGMA,
         work_scale: float = 1.0,
         work_pixels: int = 0,
+        align_rows: bool = True,
     ) -> None:
+        self.align_rows = bool(align_rows)
+        self.rows = RowAlignment(align_rows)
         work_scale_for(64, 64, work_scale, work_pixels)  # checks both
         self.work_scale, self.work_pixels = float(work_scale), int(work_pixels)
         self.narrow_range, self.block_matching = narrow_range, block_matching
@@ -321,6 +325,11 @@ class LearnedBackend:
         check_median_ksize(final_median, "final_median")
         self.final_median = final_median
         self.version = f"{Path(weights).stem}@{card['sha256'][:12]}"
+
+    def fix_row_offset(self, offset: RowOffset | None) -> None:
+        """Undo ``offset`` (:mod:`.vertical`) on every later pair instead of fitting each (video:
+        the pipeline fits the sampled frames once); ``None``: rows as they are."""
+        self.rows.fix(offset)
 
     def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Stage-1 float32 features of both padded views: the folded bf16 copy when ``fused``."""
@@ -461,6 +470,23 @@ class LearnedBackend:
         h, w = pair.height, pair.width
         if prior is not None and prior.shape != (h, w):
             raise ValueError(f"prior {prior.shape} does not match the pair {h}x{w}")
+        offset = self.rows.offset_for(pair)
+        if offset is not None:
+            if prior is not None:
+                prior = TemporalPrior(prior.left, move_rows([prior.right], offset, to_aligned=True)[0])
+            disp, carry = self._estimate_scaled(align_right_view(pair, offset), drange, prior)
+            right, conf_r, valid_r, carry_r = move_rows(
+                [disp.right, disp.confidence_right, disp.valid_right, carry.right], offset, to_aligned=False
+            )
+            disp = replace(disp, right=right, confidence_right=conf_r, valid_right=valid_r)
+            return disp, TemporalPrior(carry.left, carry_r)
+        return self._estimate_scaled(pair, drange, prior)
+
+    def _estimate_scaled(
+        self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None
+    ) -> tuple[Disparity, TemporalPrior]:
+        """:meth:`estimate_with_carry` of a pair whose rows match: at the working size."""
+        h, w = pair.height, pair.width
         hs, ws = work_size(h, w, work_scale_for(h, w, self.work_scale, self.work_pixels))
         if (hs, ws) == (h, w):
             return self._estimate_native(pair, drange, prior)

@@ -28,6 +28,7 @@ from .edge_median import edge_weighted_median_views
 from .postprocess import confidence_from_lr, fill_from_background, lr_check
 from .propagation import channel_mean
 from .subpixel import polish_views
+from .vertical import RowAlignment, RowOffset, estimate_on_aligned_rows
 
 logger = logging.getLogger(__name__)
 
@@ -76,6 +77,8 @@ class SGBMBackend:
             smoothing of ``smooth`` px); off by default (the baseline). With ``edge_median=3``,
             ``subpixel=true`` and ``smooth=3`` the dev bad-2 fell on all five sets (Middlebury
             2006 10.16 %, KITTI D1 2.10 against 2.59) and view3 rose to 35.81 dB (35.62).
+        align_rows: undo the right view's vertical misalignment first (:mod:`.vertical`, as the
+            learned backend does by default); off by default (the baseline).
     """
 
     name = "sgbm"
@@ -95,7 +98,9 @@ class SGBMBackend:
         edge_median: int = 0,
         subpixel: bool = False,
         smooth: float = 0.0,
+        align_rows: bool = False,
     ) -> None:
+        self.rows = RowAlignment(align_rows)
         if block_size < 1 or block_size % 2 == 0:
             raise S2VError(f"sgbm block_size must be a positive odd number, got {block_size}")
         if int(downscale) != downscale or downscale < 1:
@@ -180,6 +185,10 @@ class SGBMBackend:
             d_right = cv2.resize(d_right, (w, h), interpolation=cv2.INTER_NEAREST) / sx
         return d_left.astype(np.float32), np.ascontiguousarray(d_right, dtype=np.float32)
 
+    def fix_row_offset(self, offset: RowOffset | None) -> None:
+        """Undo ``offset`` on every later pair instead of fitting each (``align_rows``; video)."""
+        self.rows.fix(offset)
+
     def estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity:
         """Estimate left- and right-referenced disparity for ``pair`` over the signed ``drange``.
 
@@ -188,6 +197,10 @@ class SGBMBackend:
         confidence in ``[0, 1]`` from the left-right disagreement.
         """
         drange.check_fits(pair.width)
+        return estimate_on_aligned_rows(lambda p: self._estimate(p, drange), pair, self.rows.offset_for(pair))
+
+    def _estimate(self, pair: StereoPair, drange: DisparityRange) -> Disparity:
+        """:meth:`estimate` of a pair whose rows match."""
         left, right = to_uint8(pair.left, pair.right)
         d_left, d_right = self._estimate_raw(left, right, drange)
         valid_l, valid_r = lr_check(d_left, d_right, tol=self.lr_tol)

@@ -68,6 +68,26 @@ def test_verbose_logs_and_quiet_is_quiet(cli, media, tmp_path):
     assert r.rc == 0 and r.stderr == ""
 
 
+def test_a_misaligned_pair_is_realigned_once_for_the_run(cli, media, tmp_path):
+    import cv2
+
+    from stereo2view.io.frames import read_image, write_image
+
+    right, _ = read_image(media["pair_right"])
+    h, w = right.shape[:2]
+    down = cv2.warpAffine(
+        right, np.float32([[1, 0, 0], [0, 1, 1.5]]), (w, h), borderMode=cv2.BORDER_REPLICATE
+    )
+    write_image(tmp_path / "R.png", down)
+    args = (media["pair_left"], tmp_path / "R.png", *RANGE, "--views", "2", "-o", tmp_path / "out", "-v")
+    r = cli(*args, "--model-option", "align_rows=true")
+    assert r.rc == 0, r.stderr
+    line = next(ln for ln in r.stderr.splitlines() if "right view's rows" in ln)
+    assert "realigned, dy = +1.5" in line or "realigned, dy = +1.4" in line, line
+    r = cli(*args)  # sgbm's default: the baseline leaves the rows as they are
+    assert r.rc == 0 and "right view's rows" not in r.stderr
+
+
 def test_embedded_sample_is_a_signed_sbs_movie_with_audio(cli, tmp_path):
     video, gt_path = make_motorcycle_clip(tmp_path, frames=3, width=200, height=150, shift=30)
     assert video.name == "motorcycle_SBS.mp4"

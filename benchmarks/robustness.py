@@ -1,0 +1,84 @@
+"""Dense accuracy when the right view is not what a matcher expects: moved down by part of a pixel
+or one pixel (imperfect rectification) or exposed differently (gain and gamma).
+
+    python benchmarks/robustness.py [--datasets middlebury2006 ...] \
+        [--backends sgbm sgbm:align_rows=true learned learned:align_rows=false] [--json out.json]
+
+Per dataset, backend and variant of the right view: the mean dense bad-2 % over all GT pixels
+(KITTI: D1 %), against the unchanged left view's GT (a vertical move of the right view leaves
+``d = x_L - x_R`` as it is). Variants: ``plain``; ``down0.5`` / ``down1`` (the right view's
+content moved down 0.5 / 1 px, linear); ``exposure`` (``0.7 * R^1.3``). A backend spec is
+``NAME[:KEY=VALUE,...]``, its options as ``--model-option`` takes them; the spec is its label.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from stereo2view.disparity.base import create_backend
+from stereo2view.evaluation.datasets import dataset_available, iter_samples
+from stereo2view.evaluation.metrics import disparity_metrics
+from stereo2view.settings import parse_options
+
+DATASETS = ("middlebury2006", "middlebury2003", "motorcycle", "middlebury2014q", "kitti2015")
+
+
+def moved_down(img: np.ndarray, dy: float) -> np.ndarray:
+    """``img`` with its content ``dy`` px lower (linear, borders replicated)."""
+    h, w = img.shape[:2]
+    m = np.float32([[1, 0, 0], [0, 1, dy]])
+    return cv2.warpAffine(img, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+VARIANTS = {
+    "plain": lambda r: r,
+    "down0.5": lambda r: moved_down(r, 0.5),
+    "down1": lambda r: moved_down(r, 1.0),
+    "exposure": lambda r: np.clip(0.7 * np.power(np.clip(r, 0, 1), 1.3), 0, 1).astype(np.float32),
+}
+
+
+def backend_from_spec(spec: str):
+    name, _, opts = spec.partition(":")
+    return create_backend(name, **parse_options([o for o in opts.split(",") if o]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--datasets", nargs="+", default=list(DATASETS))
+    ap.add_argument("--backends", nargs="+", default=["sgbm", "sgbm:align_rows=true", "learned"])
+    ap.add_argument("--json", type=Path)
+    a = ap.parse_args()
+    backends = {spec: backend_from_spec(spec) for spec in a.backends}
+    out: dict[str, dict] = {}
+    for ds in a.datasets:
+        if not dataset_available(ds):
+            print(f"skipped (absent): {ds}", file=sys.stderr)
+            continue
+        key = "d1" if ds.startswith("kitti") else "bad2"
+        scores: dict[str, dict[str, list[float]]] = {v: {b: [] for b in backends} for v in VARIANTS}
+        for s in iter_samples(ds):
+            for variant, change in VARIANTS.items():
+                pair = replace(s.pair, right=change(s.pair.right))
+                for spec, backend in backends.items():
+                    d = backend.estimate(pair, s.default_range)
+                    scores[variant][spec].append(disparity_metrics(d.left, s.gt)[key])
+        out[ds] = {"metric": key, **{v: {b: float(np.mean(x)) for b, x in r.items()} for v, r in scores.items()}}
+        row = "  ".join(f"{v}: " + " ".join(f"{out[ds][v][b]:.2f}" for b in backends) for v in VARIANTS)
+        print(f"{ds:16s} {row}", file=sys.stderr)
+    text = json.dumps({"backends": list(backends), "datasets": out}, indent=1)
+    if a.json:
+        a.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

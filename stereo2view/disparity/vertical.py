@@ -1,0 +1,226 @@
+"""Vertical misalignment of a nearly rectified pair: measured from sparse matches, undone by
+resampling the right view's rows, and the right-referenced maps moved back onto its pixels.
+
+Real pairs are rarely rectified to the pixel: a 3D rig's cameras sit a little apart in height or
+roll, and benchmark pairs come with calibrations good to a fraction of a pixel at full size (or
+worse). Every matcher compares rows, so a vertical offset of one pixel costs accuracy (dev scenes
+with the right view moved down 1 px: the learned chain's bad-2 7.8 -> 17.1 % on Middlebury 2006,
+sgbm's 10.7 -> 13.5 %). The row offset of the right view is modelled as an affine field
+``dy(x, y) = a + b * u + c * v`` (``u = x / W - 0.5``, ``v = y / H - 0.5``: an offset, a roll and a
+vertical scale, px at input resolution), fitted robustly to ORB matches refined to sub-pixel
+precision by Lucas-Kanade (:func:`fit_row_offset`).
+
+Convention: a left pixel ``(x, y)`` shows the point the right view shows at ``(x - d, y +
+dy(x - d, y))``. The aligned right view ``R'(x, y) = R(x, y + dy(x, y))`` then matches along rows:
+``d = x_L - x_R`` is unchanged (only rows move), the left-referenced maps need no change, and a
+right-referenced map estimated on ``R'`` holds at ``R'``'s pixel ``(x, y)`` the value of ``R``'s
+pixel ``(x, y + dy)``, so it is moved back (:func:`move_rows`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from ..types import Disparity, StereoPair
+from .autorange import matched_points
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "RowAlignment",
+    "RowOffset",
+    "align_right_view",
+    "estimate_on_aligned_rows",
+    "fit_row_offset",
+    "move_rows",
+]
+
+MIN_OFFSET = 0.25  # px: a fitted field smaller than this everywhere is left alone (no resampling)
+MAX_OFFSET = 8.0  # px: matches whose rows differ more are not this pair's misalignment
+MIN_MATCHES = 40  # refined matches a fit needs
+FIT_WIDTH = 1280  # px: matched and refined at most this wide (KITTI at 960: twice the spread)
+FIT_FEATURES = 4000  # ORB points a view (1500: a third of the matches, fits 0.1-0.2 px apart)
+LK_WINDOW = (21, 21)  # px, the Lucas-Kanade window that refines a match
+FB_TOL = 0.1  # px: a refined match must come back to its left point this closely
+
+
+@dataclass(frozen=True)
+class RowOffset:
+    """``dy(x, y) = a + b * (x / W - 0.5) + c * (y / H - 0.5)`` px (module docstring) of a
+    ``width x height`` pair, fitted to ``n`` matches with a robust spread ``residual`` px."""
+
+    a: float
+    b: float
+    c: float
+    width: int
+    height: int
+    n: int
+    residual: float
+
+    def field(self) -> np.ndarray:
+        """``(H, W)`` float32 ``dy`` at every pixel."""
+        u = (np.arange(self.width, dtype=np.float32) / self.width - 0.5)[None, :]
+        v = (np.arange(self.height, dtype=np.float32) / self.height - 0.5)[:, None]
+        return (np.float32(self.a) + np.float32(self.b) * u + np.float32(self.c) * v).astype(np.float32)
+
+    @property
+    def largest(self) -> float:
+        """The largest ``|dy|`` over the frame (at its corners, the field being affine)."""
+        return abs(self.a) + 0.5 * abs(self.b) + 0.5 * abs(self.c)
+
+    def __str__(self) -> str:
+        fit = f"{self.n} matches, spread {self.residual:.2f}"
+        return f"dy = {self.a:+.2f} {self.b:+.2f} u {self.c:+.2f} v px ({fit})"
+
+
+def _grey(img: np.ndarray) -> np.ndarray:
+    rgb = np.nan_to_num(img.astype(np.float32, copy=False))
+    return np.ascontiguousarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+
+
+def _resized(pair: StereoPair, scale: float) -> StereoPair:
+    size = (max(8, round(pair.width * scale)), max(8, round(pair.height * scale)))
+    left, right = (cv2.resize(v, size, interpolation=cv2.INTER_AREA) for v in (pair.left, pair.right))
+    return replace(pair, left=left, right=right)
+
+
+def _refine(g_l: np.ndarray, g_r: np.ndarray, pl: np.ndarray, pr: np.ndarray) -> np.ndarray:
+    """Sub-pixel ``dy`` of each match (left point ``pl``, right point ``pr``, ``(N, 2)`` x, y):
+    pyramidal Lucas-Kanade from the left point, started at the right one, then back; NaN where
+    either fails or the two disagree by more than ``FB_TOL`` px."""
+    u8l, u8r = (np.clip(g * 255, 0, 255).astype(np.uint8) for g in (g_l, g_r))
+    p0 = np.ascontiguousarray(pl, np.float32).reshape(-1, 1, 2)
+    p1 = np.ascontiguousarray(pr, np.float32).reshape(-1, 1, 2).copy()
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+    flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+    fwd, ok_f, _ = cv2.calcOpticalFlowPyrLK(
+        u8l, u8r, p0, p1, winSize=LK_WINDOW, maxLevel=1, criteria=crit, flags=flags
+    )
+    back, ok_b, _ = cv2.calcOpticalFlowPyrLK(
+        u8r, u8l, fwd, p0.copy(), winSize=LK_WINDOW, maxLevel=1, criteria=crit, flags=flags
+    )
+    fb = np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
+    ok = (ok_f.ravel() == 1) & (ok_b.ravel() == 1) & (fb < FB_TOL)
+    ok &= np.abs(fwd.reshape(-1, 2) - pr).max(1) < 3.0  # stayed near the ORB match
+    dy = (fwd.reshape(-1, 2)[:, 1] - pl[:, 1]).astype(np.float32)
+    return np.where(ok, dy, np.float32(np.nan))
+
+
+def fit_row_offset(
+    pairs: Sequence[StereoPair], max_width: int = FIT_WIDTH, features: int = FIT_FEATURES
+) -> RowOffset | None:
+    """The row offset of the right views of ``pairs`` (one pair, or frames of one shot: one
+    field for all; the same size), or ``None`` with fewer than :data:`MIN_MATCHES` usable
+    matches (flat or unrelated views: nothing to measure). Matches: ORB at most ``max_width`` px
+    wide, about ``features`` a view (:func:`~.autorange.matched_points`), refined by
+    :func:`_refine`."""
+    if not pairs:
+        raise ValueError("no pairs to fit a row offset to")
+    h, w = pairs[0].height, pairs[0].width
+    xs, ys, dys = [], [], []
+    for pair in pairs:
+        if (pair.height, pair.width) != (h, w):
+            raise ValueError(f"pairs of one size needed, got {pair.width}x{pair.height} and {w}x{h}")
+        scale = min(1.0, max_width / w)  # matched and refined at this scale, the fit at full size
+        small = pair if scale == 1.0 else _resized(pair, scale)
+        pl, pr = matched_points(small, max_width=max_width, features=features, max_dy=MAX_OFFSET * scale)
+        if len(pl) == 0:
+            continue
+        dy = _refine(_grey(small.left), _grey(small.right), pl, pr)
+        ok = np.isfinite(dy)
+        xs.append(pr[ok, 0] / scale)
+        ys.append(pr[ok, 1] / scale)
+        dys.append(dy[ok] / scale)
+    if sum(len(d) for d in dys) < MIN_MATCHES:
+        return None
+    x, y, dy = np.concatenate(xs), np.concatenate(ys), np.concatenate(dys).astype(np.float64)
+    design = np.stack([np.ones_like(x), x / w - 0.5, y / h - 0.5], 1).astype(np.float64)
+    keep = np.ones(len(dy), bool)
+    coef = np.zeros(3)
+    spread = 0.0
+    for _ in range(4):  # least squares, then again without the matches far from the fit
+        coef = np.linalg.lstsq(design[keep], dy[keep], rcond=None)[0]
+        res = dy - design @ coef
+        spread = float(1.4826 * np.median(np.abs(res[keep])))
+        keep = np.abs(res) <= max(3.0 * spread, 0.1)
+        if keep.sum() < MIN_MATCHES:
+            return None
+    return RowOffset(float(coef[0]), float(coef[1]), float(coef[2]), w, h, int(keep.sum()), spread)
+
+
+def align_right_view(pair: StereoPair, offset: RowOffset) -> StereoPair:
+    """``pair`` with the right view's rows resampled by ``offset`` (``R'(x, y) = R(x, y + dy)``,
+    cubic, borders replicated)."""
+    if (offset.height, offset.width) != (pair.height, pair.width):
+        raise ValueError(f"offset for {offset.width}x{offset.height}, pair {pair.width}x{pair.height}")
+    xs = np.broadcast_to(np.arange(pair.width, dtype=np.float32)[None, :], (pair.height, pair.width))
+    ys = np.arange(pair.height, dtype=np.float32)[:, None] + offset.field()
+    right = cv2.remap(
+        pair.right, np.ascontiguousarray(xs), ys, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE
+    )
+    return replace(pair, right=right)
+
+
+def move_rows(maps: list[np.ndarray], offset: RowOffset, to_aligned: bool) -> list[np.ndarray]:
+    """Right-referenced ``(H, W)`` maps moved between the right view's pixels and the aligned
+    view's: ``to_aligned``: ``m'(x, y) = m(x, y + dy(x, y))`` (a prior going in), else
+    ``m(x, y) = m'(x, y - dy(x, y))`` (maps made on the aligned view coming back). Nearest row:
+    no value mixed across an edge; bool maps stay bool, NaN stays NaN."""
+    h, w = offset.height, offset.width
+    xs = np.ascontiguousarray(np.broadcast_to(np.arange(w, dtype=np.float32)[None, :], (h, w)))
+    ys = np.arange(h, dtype=np.float32)[:, None] + (1 if to_aligned else -1) * offset.field()
+    out = []
+    for m in maps:
+        if m.shape != (h, w):
+            raise ValueError(f"map {m.shape} does not match the offset's {h}x{w}")
+        src = m.astype(np.uint8) if m.dtype == np.bool_ else np.ascontiguousarray(m)
+        moved = cv2.remap(src, xs, ys, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        out.append(moved.astype(bool) if m.dtype == np.bool_ else moved)
+    return out
+
+
+class RowAlignment:
+    """A backend's handling of the rows: off (``enabled=False``), a fit per pair (default), or
+    one offset for every pair of a shot (:meth:`fix`: the pipeline fits the sampled frames once,
+    so a video's maps do not change with a per-frame fit's noise)."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = bool(enabled)
+        self._fixed = False
+        self._offset: RowOffset | None = None
+
+    def fix(self, offset: RowOffset | None) -> None:
+        """Use ``offset`` (``None``: leave the rows as they are) for every later pair."""
+        self._fixed, self._offset = True, offset
+
+    def offset_for(self, pair: StereoPair) -> RowOffset | None:
+        """The offset to undo for ``pair``, ``None`` when its rows stay (off, unmeasurable, or
+        under :data:`MIN_OFFSET` everywhere)."""
+        if not self.enabled:
+            return None
+        offset = self._offset if self._fixed else fit_row_offset([pair])
+        if offset is None or offset.largest < MIN_OFFSET:
+            return None
+        if (offset.height, offset.width) != (pair.height, pair.width):
+            raise ValueError(
+                f"row offset for {offset.width}x{offset.height}, pair {pair.width}x{pair.height}"
+            )
+        log.debug("frame %d: the right view's rows realigned, %s", pair.index, offset)
+        return offset
+
+
+def estimate_on_aligned_rows(
+    estimate: Callable[[StereoPair], Disparity], pair: StereoPair, offset: RowOffset | None
+) -> Disparity:
+    """``estimate(pair)`` made on the pair with the right view's rows aligned (``offset``;
+    ``None``: as it is), its right-referenced maps back on the right view's pixels."""
+    if offset is None:
+        return estimate(pair)
+    disp = estimate(align_right_view(pair, offset))
+    right, conf, valid = move_rows([disp.right, disp.confidence_right, disp.valid_right], offset, False)
+    return replace(disp, right=right, confidence_right=conf, valid_right=valid)
