@@ -70,7 +70,8 @@ def main() -> int:
                 for spec, backend in backends.items():
                     d = backend.estimate(pair, s.default_range)
                     scores[variant][spec].append(disparity_metrics(d.left, s.gt)[key])
-        out[ds] = {"metric": key, **{v: {b: float(np.mean(x)) for b, x in r.items()} for v, r in scores.items()}}
+        means = {v: {b: float(np.mean(x)) for b, x in r.items()} for v, r in scores.items()}
+        out[ds] = {"metric": key, **means}
         row = "  ".join(f"{v}: " + " ".join(f"{out[ds][v][b]:.2f}" for b in backends) for v in VARIANTS)
         print(f"{ds:16s} {row}", file=sys.stderr)
     text = json.dumps({"backends": list(backends), "datasets": out}, indent=1)

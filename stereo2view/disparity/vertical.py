@@ -44,7 +44,9 @@ MIN_OFFSET = 0.25  # px: a fitted field smaller than this everywhere is left alo
 MAX_OFFSET = 8.0  # px: matches whose rows differ more are not this pair's misalignment
 MIN_MATCHES = 40  # refined matches a fit needs
 FIT_WIDTH = 1280  # px: matched and refined at most this wide (KITTI at 960: twice the spread)
-FIT_FEATURES = 4000  # ORB points a view (1500: a third of the matches, fits 0.1-0.2 px apart)
+# ORB points a view: with 4000 (half the matches) the fits of KITTI's pair and of its shifted copy
+# differ by 0.1 px in the roll term, with 8000 by 0.01
+FIT_FEATURES = 8000
 LK_WINDOW = (21, 21)  # px, the Lucas-Kanade window that refines a match
 FB_TOL = 0.1  # px: a refined match must come back to its left point this closely
 
@@ -93,7 +95,9 @@ def _refine(g_l: np.ndarray, g_r: np.ndarray, pl: np.ndarray, pr: np.ndarray) ->
     """Sub-pixel ``dy`` of each match (left point ``pl``, right point ``pr``, ``(N, 2)`` x, y):
     pyramidal Lucas-Kanade from the left point, started at the right one, then back; NaN where
     either fails or the two disagree by more than ``FB_TOL`` px."""
-    u8l, u8r = (np.clip(g * 255, 0, 255).astype(np.uint8) for g in (g_l, g_r))
+    # Each view's own histogram equalised: a gain or gamma between the views (which Lucas-Kanade's
+    # constant brightness would read as motion) is a monotonic change of the levels, which this undoes.
+    u8l, u8r = (cv2.equalizeHist(np.clip(g * 255, 0, 255).astype(np.uint8)) for g in (g_l, g_r))
     p0 = np.ascontiguousarray(pl, np.float32).reshape(-1, 1, 2)
     p1 = np.ascontiguousarray(pr, np.float32).reshape(-1, 1, 2).copy()
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
