@@ -132,6 +132,51 @@ def _detect(orb: cv2.ORB, gray: np.ndarray, tiles: tuple[int, int], per_tile: in
     return kps, desc
 
 
+def _mutual_matches(dl: np.ndarray, dr: np.ndarray, ratio: float) -> tuple[list[int], list[int]]:
+    """Indices ``(left, right)`` of the matches that pass Lowe's ratio test and are mutual."""
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+    fwd = bf.knnMatch(dl, dr, k=2)
+    back = {m.queryIdx: m.trainIdx for m in bf.match(dr, dl)}  # right -> best left
+    ql, tr = [], []
+    for m in fwd:
+        if len(m) < 2 or m[0].distance >= ratio * m[1].distance:
+            continue
+        if back.get(m[0].trainIdx) != m[0].queryIdx:
+            continue
+        ql.append(m[0].queryIdx)
+        tr.append(m[0].trainIdx)
+    return ql, tr
+
+
+def _banded_matches(
+    dl: np.ndarray, dr: np.ndarray, yl: np.ndarray, yr: np.ndarray, band: int, reach: float, ratio: float
+) -> tuple[list[int], list[int]]:
+    """:func:`_mutual_matches` among the points of rows ``reach`` px apart at most: bands of
+    ``band`` rows against their rows widened by ``reach`` (both ways, for the mutual check)."""
+    fwd: dict[int, tuple[int, bool]] = {}  # left -> (best right, passes the ratio test)
+    back: dict[int, int] = {}  # right -> best left
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+    top = float(max(yl.max(initial=0.0), yr.max(initial=0.0))) + 1.0
+    for y0 in np.arange(0.0, top, band):
+        y1 = y0 + band
+        il = np.flatnonzero((yl >= y0) & (yl < y1))
+        ir = np.flatnonzero((yr >= y0 - reach) & (yr < y1 + reach))
+        if len(il) and len(ir) >= 2:
+            for m in bf.knnMatch(dl[il], dr[ir], k=2):
+                if len(m) == 2:
+                    fwd[int(il[m[0].queryIdx])] = (
+                        int(ir[m[0].trainIdx]),
+                        m[0].distance < ratio * m[1].distance,
+                    )
+        jr = np.flatnonzero((yr >= y0) & (yr < y1))
+        jl = np.flatnonzero((yl >= y0 - reach) & (yl < y1 + reach))
+        if len(jr) and len(jl):
+            for best in bf.match(dr[jr], dl[jl]):
+                back[int(jr[best.queryIdx])] = int(jl[best.trainIdx])
+    pairs = [(i, j) for i, (j, ok) in sorted(fwd.items()) if ok and back.get(j) == i]
+    return [i for i, _ in pairs], [j for _, j in pairs]
+
+
 def matched_points(
     pair: StereoPair,
     max_width: int = 1280,
@@ -139,6 +184,7 @@ def matched_points(
     ratio: float = 0.8,
     max_dy: float | None = None,
     stats: list[tuple[int, int]] | None = None,
+    row_band: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sparse matches of ``pair``: left and right points ``(N, 2)`` float32 ``(x, y)`` at input
     resolution.
@@ -147,7 +193,9 @@ def matched_points(
     ``features`` ORB points per view, spread over a grid of tiles; a match is kept when it passes
     Lowe's ratio test (``ratio``), is mutual, and its rows agree within ``max_dy`` px at input
     resolution (default ``max(1.5, H / 400)``; the pair must be rectified) with ``|d| < W / 2``.
-    ``stats``: ``(kept, mutual matches)`` is appended to it.
+    ``stats``: ``(kept, mutual matches)`` is appended to it. ``row_band`` > 0: each point is only
+    compared with the other view's points within ``max_dy`` rows (bands of ``row_band`` rows of
+    the working scale; several times faster; the ratio test then weighs those candidates only).
     """
     none = np.zeros((0, 2), np.float32)
     h, w = pair.height, pair.width
@@ -166,19 +214,12 @@ def matched_points(
     kr, dr = _detect(orb, gr, (cols, rows), per_tile)
     if dl is None or dr is None or len(kl) < 2 or len(kr) < 2:
         return none, none
-    bf = cv2.BFMatcher(cv2.NORM_HAMMING)
-    fwd = bf.knnMatch(dl, dr, k=2)
-    back = {m.queryIdx: m.trainIdx for m in bf.match(dr, dl)}  # right -> best left
     pl = np.array([k.pt for k in kl], np.float32)  # (Nl, 2) x, y at the working scale
     pr = np.array([k.pt for k in kr], np.float32)  # (Nr, 2)
-    ql, tr = [], []
-    for m in fwd:
-        if len(m) < 2 or m[0].distance >= ratio * m[1].distance:
-            continue
-        if back.get(m[0].trainIdx) != m[0].queryIdx:
-            continue
-        ql.append(m[0].queryIdx)
-        tr.append(m[0].trainIdx)
+    if row_band:
+        ql, tr = _banded_matches(dl, dr, pl[:, 1], pr[:, 1], row_band, max_dy * scale, ratio)
+    else:
+        ql, tr = _mutual_matches(dl, dr, ratio)
     if not ql:
         return none, none
     a, b = pl[ql] / scale, pr[tr] / scale  # (N, 2) at input resolution

@@ -47,6 +47,7 @@ FIT_WIDTH = 1280  # px: matched and refined at most this wide (KITTI at 960: twi
 # ORB points a view: with 4000 (half the matches) the fits of KITTI's pair and of its shifted copy
 # differ by 0.1 px in the roll term, with 8000 by 0.01
 FIT_FEATURES = 8000
+ROW_BAND = 48  # rows a band of matching compares (against its rows widened by MAX_OFFSET)
 LK_WINDOW = (21, 21)  # px, the Lucas-Kanade window that refines a match
 FB_TOL = 0.1  # px: a refined match must come back to its left point this closely
 
@@ -132,7 +133,9 @@ def fit_row_offset(
             raise ValueError(f"pairs of one size needed, got {pair.width}x{pair.height} and {w}x{h}")
         scale = min(1.0, max_width / w)  # matched and refined at this scale, the fit at full size
         small = pair if scale == 1.0 else _resized(pair, scale)
-        pl, pr = matched_points(small, max_width=max_width, features=features, max_dy=MAX_OFFSET * scale)
+        pl, pr = matched_points(
+            small, max_width=max_width, features=features, max_dy=MAX_OFFSET * scale, row_band=ROW_BAND
+        )
         if len(pl) == 0:
             continue
         dy = _refine(_grey(small.left), _grey(small.right), pl, pr)

@@ -12,6 +12,7 @@ from stereo2view.disparity.autorange import (
     default_range,
     estimate_range,
     match_disparities,
+    matched_points,
     range_with_margin,
 )
 from stereo2view.synthetic import layered_scene
@@ -33,6 +34,17 @@ def test_matches_have_the_signed_shifts(pair):
     near = (np.abs(d - D_BACK) <= 1) | (np.abs(d - D_FRONT) <= 1)
     assert near.mean() > 0.95
     assert (np.abs(d - D_BACK) <= 1).sum() > 20 and (np.abs(d - D_FRONT) <= 1).sum() > 20
+
+
+def test_banded_matching_finds_the_same_row_consistent_matches(pair):
+    pl, pr = matched_points(pair, max_dy=2.0)
+    bl, br = matched_points(pair, max_dy=2.0, row_band=16)  # bands of 16 rows, 2 rows of reach
+    assert len(bl) >= 0.9 * len(pl) > 100
+    assert np.abs(bl[:, 1] - br[:, 1]).max() <= 2.0
+    d = bl[:, 0] - br[:, 0]
+    assert ((np.abs(d - D_BACK) <= 1) | (np.abs(d - D_FRONT) <= 1)).mean() > 0.95
+    common = {tuple(p) for p in np.round(pl, 2)} & {tuple(p) for p in np.round(bl, 2)}
+    assert len(common) >= 0.85 * len(pl)
 
 
 @pytest.mark.parametrize("dense_check", [False, True])
