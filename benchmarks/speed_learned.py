@@ -20,6 +20,9 @@ Prints JSON:
 * ``fast``: the same for the ``fast`` preset's backend options (``work_pixels``: the chain on a
   smaller working frame, :mod:`stereo2view.disparity.work_scale`): ``backend_estimate`` and, with
   ``--pipeline-frames``, its pipeline;
+* ``row_fit``: the fit of the pair's row offset (:mod:`stereo2view.disparity.vertical`) that each
+  backend call makes, and ``*_rows_fitted_once``: the calls with the offset fitted once, as the
+  pipeline runs them;
 * ``peak_rss_mib`` of this process.
 """
 
@@ -43,6 +46,7 @@ from stereo2view.disparity.edge_median import edge_weighted_median_views
 from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import channel_mean, propagate_views
+from stereo2view.disparity.vertical import fit_row_offset
 from stereo2view.heap import retain_freed_memory
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -130,7 +134,10 @@ def main() -> None:
             s1.extract(lt)
         with FlopCounterMode(display=False) as fc_comp:
             complete()
-    t_all = _best(lambda: be.estimate(pair, drange), a.repeat)
+    t_all = _best(lambda: be.estimate(pair, drange), a.repeat)  # fits the pair's rows each call
+    t_fit = _best(lambda: fit_row_offset([pair]), a.repeat)
+    be.fix_row_offset(fit_row_offset([pair]))  # as the pipeline runs it: fitted once per run
+    t_all_fixed = _best(lambda: be.estimate(pair, drange), a.repeat)
     d = kmax - kmin + 1
     hq, wq = fl.shape[-2:]
     corr_flop = 2 * 2 * hq * wq * fl.shape[1] * d  # both reference views, one dot product per candidate
@@ -145,6 +152,8 @@ def main() -> None:
     fast = create_backend("learned", weights=a.weights, device="cpu", **fast_opts)
     fast.estimate(pair, drange)
     t_fast = _best(lambda: fast.estimate(pair, drange), a.repeat)
+    fast.fix_row_offset(fit_row_offset([pair]))
+    t_fast_fixed = _best(lambda: fast.estimate(pair, drange), a.repeat)
     sgbm = create_backend("sgbm")
     sgbm.estimate(pair, drange)
     t_sgbm = _best(lambda: sgbm.estimate(pair, drange), a.repeat)
@@ -165,11 +174,17 @@ def main() -> None:
             "edge_median_both": round(t_edge, 3),
             "subpixel_polish_both": round(t_polish, 3),
             "backend_estimate": round(t_all, 3),
+            "row_fit": round(t_fit, 3),
+            "backend_estimate_rows_fitted_once": round(t_all_fixed, 3),
         },
         "gflop": {k: round(v, 2) for k, v in gflop.items()},
         "matmul_gflops": {k: round(v, 1) for k, v in rates.items()},
         "floor_s_at_bf16_rate": round(gflop["total"] / rates["bf16"], 3),
-        "fast": {"options": fast_opts, "backend_estimate": round(t_fast, 3)},
+        "fast": {
+            "options": fast_opts,
+            "backend_estimate": round(t_fast, 3),
+            "backend_estimate_rows_fitted_once": round(t_fast_fixed, 3),
+        },
         "sgbm_s": round(t_sgbm, 3),
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }

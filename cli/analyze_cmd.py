@@ -13,6 +13,7 @@ import numpy as np
 from .._text import plural
 from ..analysis import AnalysisOptions, analyze, plot_report
 from ..config import LAYOUTS
+from ..disparity.vertical import MIN_OFFSET
 from ..errors import OutputError
 from ..io import BAD_FRAME_POLICIES
 from ..io.frames import write_image
@@ -112,6 +113,18 @@ def format_report(rep: dict) -> str:
             f"  comfort --positions {s['comfort_positions'][0]:g} {s['comfort_positions'][1]:g} "
             f"(scale {s['scale']:g})",
         ]
+        vert = s.get("vertical")
+        if vert:
+            note = (
+                "; the learned backend undoes it (sgbm: --model-option align_rows=true)"
+                if vert["max_px"] >= MIN_OFFSET
+                else ""
+            )
+            lines.append(
+                f"  vertical: right view's rows off by dy = {vert['offset_px']:+g} {vert['roll_px']:+g} u "
+                f"{vert['scale_px']:+g} v px, up to {vert['max_px']:g} px ({vert['max_pct_of_height']:g}% "
+                f"of the height; {plural(vert['frames'], 'frame')}){note}"
+            )
         if s.get("convergence") is not None:
             lines.append(
                 f"  converged: --convergence {s['convergence']:g} --max-parallax {s['max_parallax']:g}% "

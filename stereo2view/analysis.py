@@ -28,6 +28,10 @@ beyond a few thousand values per sampled frame):
    ``s = min(1, max_behind% * W / |p1| for p1 < 0, max_front% * W / p99 for p99 > 0)`` rounded
    down to 0.01, so the 1st/99th percentiles fall within the budget (default 2 % of the width
    behind the screen, 3 % in front). The overall positions take the smallest ``s`` of the shots.
+5. **Vertical misalignment** per shot (QC of the rig or the rectification): the right view's
+   row offset fitted to the shot's first :data:`VERTICAL_FRAMES` sampled frames
+   (:func:`~stereo2view.disparity.vertical.fit_row_offset`), their median ``dy = offset + roll
+   * u + scale * v`` px and its largest ``|dy|`` over the frame (px and % of the height).
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from .disparity.autorange import (
     match_disparities,
     range_with_margin,
 )
+from .disparity.vertical import RowOffset, fit_row_offset
 from .errors import Cancelled, S2VError
 from .preview import draw_text, nice_ticks
 from .types import StereoPair
@@ -123,6 +128,7 @@ class ShotStats:
     comfort_positions: tuple[float, float] = (0.0, 1.0)
     convergence: float | None = None  # --convergence auto's choice: the nearest large object
     max_parallax: float = 2.0  # suggested --max-parallax, % of width
+    vertical: dict[str, float] | None = None  # the right view's row offset (:func:`_vertical`)
 
 
 @dataclass
@@ -291,6 +297,27 @@ def _finish_shot(shot: ShotStats, values: list[np.ndarray], width: int, o: Analy
     shot.behind_pct, shot.front_pct, shot.scale, shot.comfort_positions = behind, front, scale, positions
 
 
+VERTICAL_FRAMES = 3  # sampled frames of a shot its row offset is fitted to
+
+
+def _vertical(fits: list[RowOffset], height: int) -> dict[str, float] | None:
+    """The median row offset of ``fits`` (:mod:`.disparity.vertical`: ``dy = offset + roll * u +
+    scale * v`` px, ``u``, ``v`` in -0.5..0.5 over the frame), its largest ``|dy|`` in px and in %
+    of the height, and the frames fitted; ``None`` without a fit."""
+    if not fits:
+        return None
+    a, b, c = (float(np.median([getattr(f, k) for f in fits])) for k in "abc")
+    largest = abs(a) + 0.5 * abs(b) + 0.5 * abs(c)
+    return {
+        "offset_px": round(a, 3),
+        "roll_px": round(b, 3),
+        "scale_px": round(c, 3),
+        "max_px": round(largest, 3),
+        "max_pct_of_height": round(100.0 * largest / height, 3),
+        "frames": len(fits),
+    }
+
+
 def _default_every(fps: float | None, frame_count: int | None, min_samples: int) -> int:
     every = max(1, round(fps)) if fps else 24
     if frame_count:
@@ -322,6 +349,7 @@ def analyze(
     cuts = CutDetector(o.cut_min, o.cut_k, o.window, o.min_shot)
     shots: list[ShotStats] = []
     shot_values: list[list[np.ndarray]] = []
+    shot_rows: list[list[RowOffset]] = []  # row offsets fitted to a shot's first sampled frames
     samples: list[FrameStats] = []
     cut_frames: list[int] = []
     distances: list[tuple[int, float]] = []
@@ -338,10 +366,15 @@ def analyze(
                 log.info("cut at frame %d (distance %.2f)", pair.index, dist)
             shots.append(ShotStats(len(shots), pair.index, pair.index, 0, 0))
             shot_values.append([])
+            shot_rows.append([])
             since_sample = 0
         shot = shots[-1]
         shot.end, shot.frames = pair.index, shot.frames + 1
         if since_sample % every == 0:
+            if len(shot_rows[-1]) < VERTICAL_FRAMES:
+                fit = fit_row_offset([pair])
+                if fit is not None:
+                    shot_rows[-1].append(fit)
             v = frame_disparities(pair, o.max_width, match_stats)
             if v.size > o.values_per_frame:
                 v = rng.choice(v, o.values_per_frame, replace=False)
@@ -354,11 +387,13 @@ def analyze(
             progress(decoded, frame_count)
     if decoded == 0:
         raise S2VError("no frames decoded (check --start/--frames against the input)")
-    for shot, values in zip(shots, shot_values, strict=True):
+    for shot, values, rows in zip(shots, shot_values, shot_rows, strict=True):
         _finish_shot(shot, values, eye_width, o)
+        shot.vertical = _vertical(rows, eye_height)
     everything = [v for vs in shot_values for v in vs]
     overall = ShotStats(-1, shots[0].start, shots[-1].end, decoded, len(samples))
     _finish_shot(overall, everything, eye_width, o)
+    overall.vertical = _vertical([r for rows in shot_rows for r in rows], eye_height)
     scales = [s.scale for s in shots if s.disparity_px]
     if scales:  # one pair of positions for the whole input: the most demanding shot decides
         overall.scale = min(scales)

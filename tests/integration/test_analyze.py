@@ -63,6 +63,33 @@ def test_analyze_detects_the_cut_and_writes_the_report(tmp_path):
     assert text.rc == 0 and "shot 1" in text.stdout and "--positions" in text.stdout
 
 
+def test_analyze_measures_each_shots_vertical_misalignment(tmp_path):
+    import cv2
+
+    frames = []
+    for shot, dy in enumerate((0.0, 1.5)):  # the second shot's right view sits 1.5 px low
+        for i in range(4):
+            left, right, _ = layered_scene(
+                320, 192, -6, 12, rect=(60 + 3 * i, 40, 90, 70), seed=10 * shot + i
+            )
+            right = cv2.warpAffine(
+                right, np.float32([[1, 0, 0], [0, 1, dy]]), (320, 192), borderMode=cv2.BORDER_REPLICATE
+            )
+            frames.append(to_u8(pack_pair(left * (1.0 - 0.5 * shot), right * (1.0 - 0.5 * shot), "sbs")))
+    video = write_sbs_video(tmp_path / "rig_SBS.mp4", frames, audio=False)
+    r = run_cli("analyze", video, "--every", "1", "--json", "-o", tmp_path)
+    assert r.rc == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["cuts"] == [4]
+    first, second = (s["vertical"] for s in rep["shots"])
+    assert first["max_px"] < 0.25 and first["frames"] == 3
+    assert abs(second["offset_px"] - 1.5) < 0.2 and abs(second["roll_px"]) < 0.2
+    assert second["max_pct_of_height"] > 0.6
+    text = run_cli("-q", "analyze", video, "--every", "1", "-o", tmp_path)
+    assert "vertical: right view's rows off by dy = +1.5" in text.stdout or "dy = +1.4" in text.stdout
+    assert "align_rows=true" in text.stdout
+
+
 def test_convert_reports_the_auto_range(tmp_path):
     video = _clip(tmp_path / "clip_SBS.mp4")
     r = run_cli(video, "--views", "2", "-o", tmp_path / "out")
