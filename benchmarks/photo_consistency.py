@@ -36,14 +36,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _backends import backend_from_spec
 
 from stereo2view.disparity.autorange import default_range, estimate_range
-from stereo2view.disparity.base import create_backend
 from stereo2view.evaluation.datasets import iter_samples
 from stereo2view.evaluation.image_metrics import psnr
 from stereo2view.evaluation.view_eval import gt_disparity
 from stereo2view.io.source import open_stereo_source
-from stereo2view.settings import parse_options
 from stereo2view.synthesis.warp import forward_warp
 from stereo2view.types import Disparity, DisparityRange, StereoPair
 
@@ -104,12 +103,6 @@ def real_pairs(paths: list[Path], video_frames: int, scale: float) -> list[Item]
             name = path.name if n == 1 else f"{path.name}#{i}"
             out.append((name, pair, est.range, None))
     return out
-
-
-def backend_from_spec(spec: str):
-    """``NAME[:KEY=VALUE,...]`` -> the registered backend ``NAME`` made with those options."""
-    name, _, opts = spec.partition(":")
-    return create_backend(name, **parse_options([o for o in opts.split(",") if o]))
 
 
 KEYS = ("right_from_left", "left_from_right", "right_forward", "forward_cover")

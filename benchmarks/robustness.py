@@ -25,11 +25,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _backends import backend_from_spec
 
-from stereo2view.disparity.base import create_backend
 from stereo2view.evaluation.datasets import dataset_available, iter_samples
 from stereo2view.evaluation.metrics import disparity_metrics
-from stereo2view.settings import parse_options
 from stereo2view.types import StereoPair
 
 DATASETS = ("middlebury2006", "middlebury2003", "motorcycle", "middlebury2014q", "kitti2015")
@@ -58,11 +57,6 @@ VARIANTS: dict[str, Change] = {
     ),
     "grey": lambda p: replace(p, left=grey(p.left), right=grey(p.right)),
 }
-
-
-def backend_from_spec(spec: str):
-    name, _, opts = spec.partition(":")
-    return create_backend(name, **parse_options([o for o in opts.split(",") if o]))
 
 
 def main() -> int:

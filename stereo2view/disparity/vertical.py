@@ -43,6 +43,7 @@ __all__ = [
 MIN_OFFSET = 0.25  # px: a fitted field smaller than this everywhere is left alone (no resampling)
 MAX_OFFSET = 8.0  # px: matches whose rows differ more are not this pair's misalignment
 MIN_MATCHES = 40  # refined matches a fit needs
+MAX_SPREAD = 0.5  # px: a fit whose matches scatter more than this around it is not used (seen: 0.03-0.27)
 FIT_WIDTH = 1280  # px: matched and refined at most this wide (KITTI at 960: twice the spread)
 # ORB points a view: with 4000 (half the matches) the fits of KITTI's pair and of its shifted copy
 # differ by 0.1 px in the roll term, with 8000 by 0.01
@@ -121,9 +122,10 @@ def fit_row_offset(
 ) -> RowOffset | None:
     """The row offset of the right views of ``pairs`` (one pair, or frames of one shot: one
     field for all; the same size), or ``None`` with fewer than :data:`MIN_MATCHES` usable
-    matches (flat or unrelated views: nothing to measure). Matches: ORB at most ``max_width`` px
-    wide, about ``features`` a view (:func:`~.autorange.matched_points`), refined by
-    :func:`_refine`."""
+    matches (flat or unrelated views: nothing to measure) or a robust spread of the matches
+    around the fit above :data:`MAX_SPREAD` (no one field explains them). Matches: ORB at
+    most ``max_width`` px wide, about ``features`` a view (:func:`~.autorange.matched_points`),
+    refined by :func:`_refine`."""
     if not pairs:
         raise ValueError("no pairs to fit a row offset to")
     h, w = pairs[0].height, pairs[0].width
@@ -157,6 +159,9 @@ def fit_row_offset(
         keep = np.abs(res) <= max(3.0 * spread, 0.1)
         if keep.sum() < MIN_MATCHES:
             return None
+    if spread > MAX_SPREAD:  # the matches do not agree on one field: no offset to trust
+        log.debug("row offset not fitted: the matches' spread is %.2f px", spread)
+        return None
     return RowOffset(float(coef[0]), float(coef[1]), float(coef[2]), w, h, int(keep.sum()), spread)
 
 

@@ -107,3 +107,16 @@ def test_backends_recover_their_accuracy_on_a_misaligned_pair(pair_gt, name):
     # the right-referenced map comes back on the right view's own pixels
     d_ok, d_fixed = plain.estimate(pair, DRANGE), aligned.estimate(bad, DRANGE)
     assert np.median(np.abs(d_fixed.right - d_ok.right)) < 0.5
+
+
+def test_matches_that_agree_on_no_field_give_no_offset(pair_gt, monkeypatch):
+    import stereo2view.disparity.vertical as vertical
+
+    pair, _ = pair_gt
+    rng = np.random.default_rng(0)
+
+    def scattered(g_l, g_r, pl, pr):  # refined offsets all over the place
+        return rng.normal(0.0, 2.0, len(pl)).astype(np.float32)
+
+    monkeypatch.setattr(vertical, "_refine", scattered)
+    assert fit_row_offset([pair]) is None
