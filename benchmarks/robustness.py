@@ -4,13 +4,13 @@ both views grey (monochrome cameras).
 
     python benchmarks/robustness.py [--datasets middlebury2006 ...] \
         [--backends sgbm sgbm:align_rows=true learned learned:align_rows=false]
-        [--variants plain down0.5 down1 exposure grey] [--json out.json]
+        [--variants plain down0.5 down1 exposure grey noise] [--json out.json]
 
 Per dataset, backend and variant of the right view: the mean dense bad-2 % over all GT pixels
 (KITTI: D1 %), against the unchanged left view's GT (a vertical move of the right view leaves
 ``d = x_L - x_R`` as it is). Variants: ``plain``; ``down0.5`` / ``down1`` (the right view's
 content moved down 0.5 / 1 px, linear); ``exposure`` (``0.7 * R^1.3``); ``grey`` (both views
-grey, as from monochrome cameras). A backend spec is
+grey, as from monochrome cameras); ``noise`` (Gaussian noise of sigma 0.02 on both views). A backend spec is
 ``NAME[:KEY=VALUE,...]``, its options as ``--model-option`` takes them; the spec is its label.
 """
 
@@ -47,6 +47,13 @@ def grey(img: np.ndarray) -> np.ndarray:
     return np.repeat(g[..., None], 3, axis=2)
 
 
+def noisy(img: np.ndarray, seed: int, sigma: float = 0.02) -> np.ndarray:
+    """``img`` with Gaussian sensor noise of ``sigma`` (about 5 of 255 levels), the same draw
+    every run."""
+    noise = np.random.default_rng(seed).normal(0.0, sigma, img.shape).astype(np.float32)
+    return np.clip(img + noise, 0.0, 1.0)
+
+
 Change = Callable[[StereoPair], StereoPair]
 VARIANTS: dict[str, Change] = {
     "plain": lambda p: p,
@@ -56,6 +63,7 @@ VARIANTS: dict[str, Change] = {
         p, right=np.clip(0.7 * np.power(np.clip(p.right, 0, 1), 1.3), 0, 1).astype(np.float32)
     ),
     "grey": lambda p: replace(p, left=grey(p.left), right=grey(p.right)),
+    "noise": lambda p: replace(p, left=noisy(p.left, 1), right=noisy(p.right, 2)),
 }
 
 
