@@ -240,7 +240,11 @@ class LearnedBackend:
     runs on the frame resized to the smaller of the two (:mod:`.work_scale`), its maps come back
     to input px by nearest neighbour, then the edge median and the sub-pixel polish run once at
     full resolution (a 1080p frame at 0.5: 0.73 s instead of 2.65 s; dev bad-2 of scenes halved
-    13.2 % against 7.8 % on Middlebury 2006, sgbm halved 14.0 %).
+    13.2 % against 7.8 % on Middlebury 2006, sgbm halved 14.0 %). ``align_rows`` (default on):
+    first, the right view's vertical misalignment is fitted and undone (:mod:`.vertical`; the
+    right maps come back on its own pixels), per call or, after :meth:`fix_row_offset`, once for
+    all (dev: MiddEval3 bad-2 7.68 -> 7.28 %, KITTI D1 1.86 -> 1.68; a right view 1 px down no
+    longer doubles the error).
     """
 
     name = "learned"
@@ -272,7 +276,6 @@ class LearnedBackend:
         work_pixels: int = 0,
         align_rows: bool = True,
     ) -> None:
-        self.align_rows = bool(align_rows)
         self.rows = RowAlignment(align_rows)
         work_scale_for(64, 64, work_scale, work_pixels)  # checks both
         self.work_scale, self.work_pixels = float(work_scale), int(work_pixels)
