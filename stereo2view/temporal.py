@@ -33,6 +33,7 @@ it at shot cuts and at every output segment boundary, so resumed runs are bit-id
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
 
@@ -230,8 +231,11 @@ class TemporalFilter:
                 log.debug(
                     "frame %d: cut (mean change %.3f), temporal history dropped", pair.index, mean_change
                 )
-        left = self._left.step(gl, disp.left, disp.confidence, cfg, cut, flow, warped)
-        # The right map's flow is taken as the left one's (same motion, shifted by the disparity).
-        right = self._right.step(gr, disp.right, disp.confidence_right, cfg, cut, flow)
+        # The two maps side by side (OpenCV and numpy release the GIL on arrays this large). The
+        # right map's flow is taken as the left one's (same motion, shifted by the disparity).
+        with ThreadPoolExecutor(2) as pool:
+            job = pool.submit(self._right.step, gr, disp.right, disp.confidence_right, cfg, cut, flow)
+            left = self._left.step(gl, disp.left, disp.confidence, cfg, cut, flow, warped)
+            right = job.result()
         self._prev_left = cur_grey
         return replace(disp, left=left, right=right)
