@@ -23,6 +23,8 @@ shifting the other view by it gives the same result, so the signed range stays f
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 
@@ -136,11 +138,15 @@ def polish_views(
     0 = off)."""
     if smooth < 0:
         raise ValueError(f"smooth must be a disparity sigma in px >= 0 (0: off), got {smooth}")
-    if subpixel:
-        if grey_left is None or grey_right is None:
-            raise ValueError("the sub-pixel fit needs the greys of both views")
-        d_left = refine_subpixel(d_left, grey_left, grey_right, -1)
-        d_right = refine_subpixel(d_right, grey_right, grey_left, +1)
-    if smooth:
-        d_left, d_right = smooth_disparity(d_left, smooth), smooth_disparity(d_right, smooth)
-    return d_left, d_right
+    if subpixel and (grey_left is None or grey_right is None):
+        raise ValueError("the sub-pixel fit needs the greys of both views")
+
+    def one(d: np.ndarray, ref: np.ndarray | None, other: np.ndarray | None, sign: int) -> np.ndarray:
+        if subpixel:
+            assert ref is not None and other is not None  # checked above
+            d = refine_subpixel(d, ref, other, sign)
+        return smooth_disparity(d, smooth) if smooth else d
+
+    with ThreadPoolExecutor(2) as pool:  # the two maps side by side (OpenCV releases the GIL)
+        right = pool.submit(one, d_right, grey_right, grey_left, +1)
+        return one(d_left, grey_left, grey_right, -1), right.result()
