@@ -41,6 +41,16 @@ def test_bordering_columns_agree_on_both_paths():
     assert (fast[0][0, 3] == -1).all() and (fast[1][0, 3] == 31).all()
 
 
+def test_compiled_fill_equals_the_torch_one():
+    rng = np.random.default_rng(2)
+    d = torch.from_numpy(rng.normal(0, 10, (2, 13, 40)).astype(np.float32))
+    valid = torch.from_numpy(rng.random((2, 13, 40)) > 0.6)
+    valid[1, 4] = False
+    fast = fill_background_torch(d, valid)  # the compiled row pass (CPU, float32, no grad)
+    slow = fill_background_torch(d.clone().requires_grad_(True), valid).detach()  # the torch one
+    assert torch.equal(fast, slow)
+
+
 def test_fill_hand_case_and_empty_rows():
     d = torch.tensor([[[5.0, 0, 0, 2.0, 0, 9.0], [0, 0, 0, 0, 0, 0]]])
     valid = torch.tensor([[[True, False, False, True, False, True], [False] * 6]])
