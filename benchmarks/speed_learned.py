@@ -136,7 +136,8 @@ def main() -> None:
             complete()
     t_all = _best(lambda: be.estimate(pair, drange), a.repeat)  # fits the pair's rows each call
     t_fit = _best(lambda: fit_row_offset([pair]), a.repeat)
-    be.fix_row_offset(fit_row_offset([pair]))  # as the pipeline runs it: fitted once per run
+    rows = fit_row_offset([pair])
+    be.fix_row_offset(rows)  # as the pipeline runs it: fitted once per run
     t_all_fixed = _best(lambda: be.estimate(pair, drange), a.repeat)
     d = kmax - kmin + 1
     hq, wq = fl.shape[-2:]
@@ -152,7 +153,7 @@ def main() -> None:
     fast = create_backend("learned", weights=a.weights, device="cpu", **fast_opts)
     fast.estimate(pair, drange)
     t_fast = _best(lambda: fast.estimate(pair, drange), a.repeat)
-    fast.fix_row_offset(fit_row_offset([pair]))
+    fast.fix_row_offset(rows)
     t_fast_fixed = _best(lambda: fast.estimate(pair, drange), a.repeat)
     sgbm = create_backend("sgbm")
     sgbm.estimate(pair, drange)

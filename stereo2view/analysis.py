@@ -307,7 +307,7 @@ def _vertical(fits: list[RowOffset], height: int) -> dict[str, float] | None:
     if not fits:
         return None
     a, b, c = (float(np.median([getattr(f, k) for f in fits])) for k in "abc")
-    largest = abs(a) + 0.5 * abs(b) + 0.5 * abs(c)
+    largest = RowOffset(a, b, c, fits[0].width, fits[0].height, 0, 0.0).largest
     return {
         "offset_px": round(a, 3),
         "roll_px": round(b, 3),

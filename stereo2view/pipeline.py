@@ -34,7 +34,7 @@ from .config import PipelineConfig
 from .convergence import auto_convergence, budget_positions, shift_view, view_shift
 from .disparity.autorange import estimate_range, sample_selection, stereo_evidence
 from .disparity.base import DisparityBackend, backend_accepts, backend_default, create_backend
-from .disparity.vertical import MIN_OFFSET, RowOffset, fit_row_offset
+from .disparity.vertical import RowOffset, fit_row_offset
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
 from .io.segments import segment_count
@@ -307,7 +307,7 @@ def _settle(cfg: PipelineConfig, info: SourceInfo, plan: OutputPlan) -> Settled:
     rows: dict = {}
     if aligns and samples:
         offset = fit_row_offset(samples)
-        if offset is not None and offset.largest < MIN_OFFSET:
+        if offset is not None and not offset.worth_undoing():
             offset = None
         log.info("right view's rows: %s", f"realigned, {offset}" if offset else "aligned (nothing to undo)")
         rows = {"row_offset": offset, "rows_fitted": True}

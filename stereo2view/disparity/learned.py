@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import astuple, replace
+from dataclasses import astuple
 from pathlib import Path
 
 import cv2
@@ -44,7 +44,7 @@ from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
 from .propagation import channel_mean, propagate_views
 from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
 from .subpixel import SMOOTH_SIGMA, polish_views
-from .vertical import RowAlignment, RowOffset, align_right_view, move_rows
+from .vertical import RowAlignment, RowOffset, align_right_view, move_rows, right_maps_back
 from .weights import load_weights
 from .work_scale import (
     downscale_pair,
@@ -478,11 +478,8 @@ class LearnedBackend:
             if prior is not None:
                 prior = TemporalPrior(prior.left, move_rows([prior.right], offset, to_aligned=True)[0])
             disp, carry = self._estimate_scaled(align_right_view(pair, offset), drange, prior)
-            right, conf_r, valid_r, carry_r = move_rows(
-                [disp.right, disp.confidence_right, disp.valid_right, carry.right], offset, to_aligned=False
-            )
-            disp = replace(disp, right=right, confidence_right=conf_r, valid_right=valid_r)
-            return disp, TemporalPrior(carry.left, carry_r)
+            carry_r = move_rows([carry.right], offset, to_aligned=False)[0]
+            return right_maps_back(disp, offset), TemporalPrior(carry.left, carry_r)
         return self._estimate_scaled(pair, drange, prior)
 
     def _estimate_scaled(

@@ -14,6 +14,7 @@ import logging
 
 import cv2
 import numpy as np
+from numba import njit
 
 logger = logging.getLogger(__name__)
 
@@ -24,6 +25,7 @@ __all__ = [
     "lr_error",
     "lr_check",
     "fill_from_background",
+    "row_fill",
     "confidence_from_lr",
 ]
 
@@ -138,14 +140,34 @@ def confidence_from_lr(
     return out[0], out[1]
 
 
+@njit(cache=True, nogil=True)
+def row_fill(d, valid):
+    """``(B, h, w)`` float maps and bool masks -> per pixel the smaller (farther) of the nearest
+    valid values left and right of it along its row (its own where valid), ``inf`` where neither
+    side has one: the background fill's core, compiled (one pass each way along a row)."""
+    b, h, w = d.shape
+    out = np.empty_like(d)
+    inf = np.float32(np.inf)
+    for i in range(b):
+        for y in range(h):
+            last = inf
+            for x in range(w):
+                if valid[i, y, x]:
+                    last = d[i, y, x]
+                out[i, y, x] = last
+            last = inf
+            for x in range(w - 1, -1, -1):
+                if valid[i, y, x]:
+                    last = d[i, y, x]
+                if last < out[i, y, x]:
+                    out[i, y, x] = last
+    return out
+
+
 def _fill_rows(d: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Row-wise background fill; rows without a valid pixel are left NaN. ``d`` float64 (H, W)."""
-    h, w = d.shape
-    left_idx, right_idx = bordering_valid(valid)
-    rows = np.arange(h)[:, None]
-    left_val = np.where(left_idx >= 0, d[rows, np.clip(left_idx, 0, w - 1)], np.nan)
-    right_val = np.where(right_idx < w, d[rows, np.clip(right_idx, 0, w - 1)], np.nan)
-    filled = np.fmin(left_val, right_val)  # fmin: the one neighbour where the other is NaN
+    filled = row_fill(np.ascontiguousarray(d)[None], np.ascontiguousarray(valid)[None])[0]
+    filled[np.isinf(filled)] = np.nan  # no valid neighbour on either side (the valid are finite)
     return np.where(valid, d, filled)
 
 

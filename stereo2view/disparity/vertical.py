@@ -22,12 +22,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
 
 from ..types import Disparity, StereoPair
 from .autorange import matched_points
+from .work_scale import downscale_pair
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +40,7 @@ __all__ = [
     "estimate_on_aligned_rows",
     "fit_row_offset",
     "move_rows",
+    "right_maps_back",
 ]
 
 MIN_OFFSET = 0.25  # px: a fitted field smaller than this everywhere is left alone (no resampling)
@@ -66,8 +69,9 @@ class RowOffset:
     n: int
     residual: float
 
+    @cached_property
     def field(self) -> np.ndarray:
-        """``(H, W)`` float32 ``dy`` at every pixel."""
+        """``(H, W)`` float32 ``dy`` at every pixel (made once: a video's frames share it)."""
         u = (np.arange(self.width, dtype=np.float32) / self.width - 0.5)[None, :]
         v = (np.arange(self.height, dtype=np.float32) / self.height - 0.5)[:, None]
         return (np.float32(self.a) + np.float32(self.b) * u + np.float32(self.c) * v).astype(np.float32)
@@ -77,6 +81,17 @@ class RowOffset:
         """The largest ``|dy|`` over the frame (at its corners, the field being affine)."""
         return abs(self.a) + 0.5 * abs(self.b) + 0.5 * abs(self.c)
 
+    def worth_undoing(self) -> bool:
+        """Whether ``|dy|`` reaches :data:`MIN_OFFSET` anywhere (else the rows are left alone)."""
+        return self.largest >= MIN_OFFSET
+
+    def rows(self, sign: int) -> tuple[np.ndarray, np.ndarray]:
+        """``cv2.remap`` grids reading each pixel ``(x, y)`` at ``(x, y + sign * dy(x, y))``."""
+        xs = np.ascontiguousarray(
+            np.broadcast_to(np.arange(self.width, dtype=np.float32)[None, :], (self.height, self.width))
+        )
+        return xs, np.arange(self.height, dtype=np.float32)[:, None] + np.float32(sign) * self.field
+
     def __str__(self) -> str:
         fit = f"{self.n} matches, spread {self.residual:.2f}"
         return f"dy = {self.a:+.2f} {self.b:+.2f} u {self.c:+.2f} v px ({fit})"
@@ -85,12 +100,6 @@ class RowOffset:
 def _grey(img: np.ndarray) -> np.ndarray:
     rgb = np.nan_to_num(img.astype(np.float32, copy=False))
     return np.ascontiguousarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
-
-
-def _resized(pair: StereoPair, scale: float) -> StereoPair:
-    size = (max(8, round(pair.width * scale)), max(8, round(pair.height * scale)))
-    left, right = (cv2.resize(v, size, interpolation=cv2.INTER_AREA) for v in (pair.left, pair.right))
-    return replace(pair, left=left, right=right)
 
 
 def _refine(g_l: np.ndarray, g_r: np.ndarray, pl: np.ndarray, pr: np.ndarray) -> np.ndarray:
@@ -134,7 +143,7 @@ def fit_row_offset(
         if (pair.height, pair.width) != (h, w):
             raise ValueError(f"pairs of one size needed, got {pair.width}x{pair.height} and {w}x{h}")
         scale = min(1.0, max_width / w)  # matched and refined at this scale, the fit at full size
-        small = pair if scale == 1.0 else _resized(pair, scale)
+        small = pair if scale == 1.0 else downscale_pair(pair, round(h * scale), round(w * scale))
         pl, pr = matched_points(
             small, max_width=max_width, features=features, max_dy=MAX_OFFSET * scale, row_band=ROW_BAND
         )
@@ -172,12 +181,10 @@ def align_right_view(pair: StereoPair, offset: RowOffset) -> StereoPair:
     interpolation (MiddEval3: 7.28 / 7.24 / 7.33)."""
     if (offset.height, offset.width) != (pair.height, pair.width):
         raise ValueError(f"offset for {offset.width}x{offset.height}, pair {pair.width}x{pair.height}")
-    xs = np.broadcast_to(np.arange(pair.width, dtype=np.float32)[None, :], (pair.height, pair.width))
-    ys = np.arange(pair.height, dtype=np.float32)[:, None] + offset.field()
-    right = cv2.remap(
-        pair.right, np.ascontiguousarray(xs), ys, cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE
+    xs, ys = offset.rows(+1)
+    return replace(
+        pair, right=cv2.remap(pair.right, xs, ys, cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
     )
-    return replace(pair, right=right)
 
 
 def move_rows(maps: list[np.ndarray], offset: RowOffset, to_aligned: bool) -> list[np.ndarray]:
@@ -186,8 +193,7 @@ def move_rows(maps: list[np.ndarray], offset: RowOffset, to_aligned: bool) -> li
     ``m(x, y) = m'(x, y - dy(x, y))`` (maps made on the aligned view coming back). Nearest row:
     no value mixed across an edge; bool maps stay bool, NaN stays NaN."""
     h, w = offset.height, offset.width
-    xs = np.ascontiguousarray(np.broadcast_to(np.arange(w, dtype=np.float32)[None, :], (h, w)))
-    ys = np.arange(h, dtype=np.float32)[:, None] + (1 if to_aligned else -1) * offset.field()
+    xs, ys = offset.rows(+1 if to_aligned else -1)
     out = []
     for m in maps:
         if m.shape != (h, w):
@@ -218,7 +224,7 @@ class RowAlignment:
         if not self.enabled:
             return None
         offset = self._offset if self._fixed else fit_row_offset([pair])
-        if offset is None or offset.largest < MIN_OFFSET:
+        if offset is None or not offset.worth_undoing():
             return None
         if (offset.height, offset.width) != (pair.height, pair.width):
             raise ValueError(
@@ -235,6 +241,11 @@ def estimate_on_aligned_rows(
     ``None``: as it is), its right-referenced maps back on the right view's pixels."""
     if offset is None:
         return estimate(pair)
-    disp = estimate(align_right_view(pair, offset))
+    return right_maps_back(estimate(align_right_view(pair, offset)), offset)
+
+
+def right_maps_back(disp: Disparity, offset: RowOffset) -> Disparity:
+    """``disp`` made on the aligned pair, its right-referenced maps (disparity, confidence, valid
+    mask) back on the right view's own pixels (:func:`move_rows`)."""
     right, conf, valid = move_rows([disp.right, disp.confidence_right, disp.valid_right], offset, False)
     return replace(disp, right=right, confidence_right=conf, valid_right=valid)

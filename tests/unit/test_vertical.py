@@ -25,10 +25,7 @@ DRANGE = DisparityRange(-24, 24)
 def misaligned(pair: StereoPair, offset: RowOffset) -> StereoPair:
     """``pair`` with its right view's rows moved so that the point at right ``(x, y)`` shows at
     ``(x, y + dy)``: ``R2(x, y) = R(x, y - dy(x, y))``."""
-    xs = np.ascontiguousarray(
-        np.broadcast_to(np.arange(pair.width, dtype=np.float32)[None], (pair.height, pair.width))
-    )
-    ys = np.arange(pair.height, dtype=np.float32)[:, None] - offset.field()
+    xs, ys = offset.rows(-1)
     right = cv2.remap(pair.right, xs, ys, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
     return replace(pair, right=right)
 

@@ -28,10 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
-from numba import njit
 from torch import nn
 
-from ..postprocess import bordering_valid
+from ..postprocess import bordering_valid, row_fill
 from .features import ResBlock, conv_bn, fused_bf16_copy
 
 SCALE = 4  # input px per feature px (stage 1)
@@ -48,7 +47,7 @@ def fill_background_torch(d: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     if d.device.type == "cpu" and d.dtype == torch.float32 and not d.requires_grad:
         # compiled, one pass each way along a row (same values; 1080p both views 76 -> 6 ms)
         filled = torch.from_numpy(
-            _row_fill(np.ascontiguousarray(d.detach().numpy()), np.ascontiguousarray(valid.numpy()))
+            row_fill(np.ascontiguousarray(d.detach().numpy()), np.ascontiguousarray(valid.numpy()))
         )
     else:
         left_idx, right_idx = _bordering_valid(valid)
@@ -63,29 +62,6 @@ def fill_background_torch(d: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         centre, _ = robust_stats(d, valid)
         filled = torch.where(empty, centre.view(b, 1, 1).expand_as(d), filled)
     return torch.where(valid, d, filled)
-
-
-@njit(cache=True, nogil=True)
-def _row_fill(d, valid):
-    """``(B, h, w)`` float32: per pixel the smaller of the nearest valid values left and right of it
-    along its row (at the pixel itself when valid), ``inf`` where neither side has one."""
-    b, h, w = d.shape
-    out = np.empty_like(d)
-    inf = np.float32(np.inf)
-    for i in range(b):
-        for y in range(h):
-            last = inf
-            for x in range(w):
-                if valid[i, y, x]:
-                    last = d[i, y, x]
-                out[i, y, x] = last
-            last = inf
-            for x in range(w - 1, -1, -1):
-                if valid[i, y, x]:
-                    last = d[i, y, x]
-                if last < out[i, y, x]:
-                    out[i, y, x] = last
-    return out
 
 
 def _bordering_valid(valid: torch.Tensor, via_numpy: bool | None = None) -> tuple[torch.Tensor, torch.Tensor]:
