@@ -15,8 +15,9 @@ settle the edges. Before the rounds, each pixel may take the value of a census b
 half resolution over the scene's range (:func:`block_match`, left-right checked, with a larger
 margin): a structure a few px wide that no neighbour holds. Otherwise no search range is
 involved (the caller clips the result to its own). The
-choice step runs compiled (:mod:`.propagation_kernel`, one pass per row for all candidates); the
-numpy version, one whole candidate map at a time, is kept as its reference (``engine="numpy"``).
+choice step and the block matching run compiled (:mod:`.propagation_kernel`, one pass per row for
+all candidates); numpy versions, one whole candidate map at a time, are kept as their reference
+(``engine="numpy"``).
 
 Convention: ``d = x_ref - x_other`` in px; the reference pixel ``x`` matches the other view at
 ``x - d``. A right-referenced map is handled as the mirrored problem (``flip(right)`` as the
@@ -36,7 +37,7 @@ import cv2
 import numpy as np
 
 from .postprocess import lr_check
-from .propagation_kernel import choose_kernel
+from .propagation_kernel import block_match_kernel, choose_kernel
 
 
 def channel_mean(img: np.ndarray) -> np.ndarray:
@@ -288,19 +289,39 @@ def _choose_numpy(
 
 
 def block_match(
-    c_ref: np.ndarray, c_other: np.ndarray, dmin: int, dmax: int, window: int = MATCH_WINDOW, dead: int = 0
+    c_ref: np.ndarray,
+    c_other: np.ndarray,
+    dmin: int,
+    dmax: int,
+    window: int = MATCH_WINDOW,
+    dead: int = 0,
+    engine: str = "numba",
 ) -> np.ndarray:
     """Winner-take-all integer disparity ``(H, W)`` float32 px of the reference view over
     ``[dmin, dmax]``: per pixel the candidate whose :func:`census` cost, summed over a ``window``
     box, is lowest (ties: the smaller candidate). A match outside the other view, or in its first
-    ``dead`` columns, costs ``OUTSIDE_BITS`` a pixel."""
+    ``dead`` columns, costs ``OUTSIDE_BITS`` a pixel. ``engine``: ``"numba"``
+    (:func:`.propagation_kernel.block_match_kernel`) or ``"numpy"`` (the reference, one candidate
+    at a time over the whole image); the results are identical."""
     if c_ref.shape != c_other.shape:
         raise ValueError(f"signatures {c_ref.shape} and {c_other.shape} differ")
     if dmin > dmax:
         raise ValueError(f"empty range {dmin}..{dmax}")
-    h, w = c_ref.shape
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"window must be odd and >= 1, got {window}")
     ref = np.ascontiguousarray(c_ref, dtype=np.int32)
     other = _with_dead(c_other, dead)
+    if engine == "numba":
+        return block_match_kernel(ref, other, int(dmin), int(dmax), window, OUTSIDE_BITS)
+    if engine != "numpy":
+        raise ValueError(f"engine must be 'numba' or 'numpy', got {engine!r}")
+    return _block_match_numpy(ref, other, dmin, dmax, window)
+
+
+def _block_match_numpy(ref: np.ndarray, other: np.ndarray, dmin: int, dmax: int, window: int) -> np.ndarray:
+    """:func:`block_match`, one candidate disparity at a time over the whole image (XOR, bit
+    count, box filter, compare)."""
+    h, w = ref.shape
     best = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)  # box costs <= 24 * window^2
     arg = np.zeros((h, w), np.float32)
     cost = np.empty((h, w), np.uint8)
@@ -327,15 +348,15 @@ def _matched_seeds(
     dmin: int,
     dmax: int,
     margins: tuple[int, int],
+    engine: str = "numba",
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`block_match` maps of both views (the right one as the mirrored problem) at the
     resolution of ``greys`` and their signatures ``sigs``, NaN where the two disagree by more
     than ``MATCH_LR_TOL`` and where the image is flatter than ``MATCH_MIN_STD`` over the box."""
     with ThreadPoolExecutor(2) as pool:
-        left = pool.submit(block_match, sigs.left, sigs.right, dmin, dmax, MATCH_WINDOW, margins[1])
-        right = pool.submit(
-            block_match, sigs.mirrored_right, sigs.mirrored_left, dmin, dmax, MATCH_WINDOW, margins[0]
-        )
+        match = partial(block_match, dmin=dmin, dmax=dmax, window=MATCH_WINDOW, engine=engine)
+        left = pool.submit(match, sigs.left, sigs.right, dead=margins[1])
+        right = pool.submit(match, sigs.mirrored_right, sigs.mirrored_left, dead=margins[0])
         m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
     ok_l, ok_r = lr_check(m_l, m_r, MATCH_LR_TOL)
     box = (MATCH_WINDOW, MATCH_WINDOW)
@@ -474,7 +495,7 @@ def propagate_views(
     if full_match and match_range is not None and full_sigs is not None:
         lo, hi = math.floor(match_range[0]), math.ceil(match_range[1])
         if hi - lo < 2 * MATCH_MAX_CANDIDATES:
-            matched = _matched_seeds((left, right), full_sigs, lo, hi, margins)
+            matched = _matched_seeds((left, right), full_sigs, lo, hi, margins, engine)
             d_l, d_r = _take_matches(full_sigs, d_l, d_r, matched, margins, engine)
     if (
         span is not None
@@ -483,7 +504,7 @@ def propagate_views(
         and half_sigs is not None
         and full_sigs is not None
     ):
-        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_greys, half_sigs, *span, half_margins))
+        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_greys, half_sigs, *span, half_margins, engine))
         d_l, d_r = _take_matches(full_sigs, d_l, d_r, (m_l, m_r), margins, engine)
     if seeds is not None and full_sigs is not None:
         take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN, engine=engine)

@@ -1,10 +1,12 @@
-"""Compiled choice step of the census propagation (numba): one pass per row for all candidates.
+"""Compiled census kernels of the propagation (numba): the choice step and the block matching, one
+pass per row, everything a row needs in cache.
 
-Same result, bit for bit, as the numpy reference ``propagation._choose_numpy``, which evaluates one
-candidate map at a time over the whole image (remap, XOR, bit count, box filter, compare: about
-ten passes over memory per candidate). Here each row's per-pixel costs are computed once per
-candidate into a small ring of the last ``window`` rows, summed over the box from there and
-compared at once, so everything a row needs stays in cache.
+Choice step (:func:`choose_kernel`). Same result, bit for bit, as the numpy reference
+``propagation._choose_numpy``, which evaluates one candidate map at a time over the whole image
+(remap, XOR, bit count, box filter, compare: about ten passes over memory per candidate). Here
+each row's per-pixel costs are computed once per candidate into a small ring of rows; per
+candidate the column sums over the box's rows are kept running (the row entering added, the row
+leaving subtracted) and the box sum runs along the row, then the candidates are compared at once.
 
 Candidates are described, not materialised: candidate ``k`` at pixel ``(y, x)`` is
 ``maps[m_k][clamp(y + dy_k), clamp(x + dx_k)] + delta_k`` (``np.pad(..., mode="edge")`` shifts
@@ -13,49 +15,110 @@ Candidate 0 is the pixel's own value. The pixel's match in the other view is col
 ``rint(x - value)`` (OpenCV's nearest-neighbour ``remap`` rounds half to even, as ``rint`` does);
 outside the view, or where the other view's signature is ``-1`` (a dead column), it costs
 ``outside`` bits. The box sum replicates the cost image's border (``cv2.BORDER_REPLICATE``).
-The kernel runs on the calling thread and releases the GIL: the two views run side by side.
+
+Block matching (:func:`block_match_kernel`): bit for bit ``propagation._block_match_numpy``, with
+the same running box sums over a ring of cost rows per candidate disparity.
+
+The kernels run on the calling thread and release the GIL: the two views run side by side.
+Bit counts use LLVM's ``ctpop`` (one ``popcnt`` instruction where the CPU has it; numba does not
+turn the portable bit trick into it).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
-__all__ = ["choose_kernel"]
+__all__ = ["block_match_kernel", "choose_kernel"]
+
+
+@intrinsic
+def _ctpop32(typingctx, v):  # noqa: ARG001 (numba's intrinsic signature)
+    """Set bits of a uint32 (``llvm.ctpop.i32``)."""
+
+    def codegen(context, builder, signature, args):  # noqa: ARG001
+        fnty = ir.FunctionType(ir.IntType(32), [ir.IntType(32)])
+        fn = builder.module.declare_intrinsic("llvm.ctpop", [ir.IntType(32)], fnty)
+        return builder.call(fn, args)
+
+    return types.uint32(types.uint32), codegen
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _bits(v):
-    """Set bits of a non-negative integer below 2^32 (SWAR; LLVM emits popcnt where it can)."""
-    v = v - ((v >> 1) & 0x55555555)
-    v = (v & 0x33333333) + ((v >> 2) & 0x33333333)
-    return (((v + (v >> 4)) & 0x0F0F0F0F) * 0x01010101 & 0xFFFFFFFF) >> 24
+def _clamp(i, n):
+    return min(max(i, 0), n - 1)
 
 
 @njit(cache=True, nogil=True)
-def _values(src, dx, delta, out):
-    """``src[clamp(x + dx)] + delta`` for every column ``x`` into ``out`` (float32, ``W``)."""
-    w = src.shape[0]
-    lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)  # columns whose neighbour is inside
-    for x in range(lo):
-        out[x] = src[min(max(x + dx, 0), w - 1)] + delta
-    for x in range(lo, hi):
-        out[x] = src[x + dx] + delta
-    for x in range(hi, w):
-        out[x] = src[min(max(x + dx, 0), w - 1)] + delta
-
-
-@njit(cache=True, nogil=True)
-def _cost_row(ref, oth_padded, vals, outside, out):
+def _cost_row(ref, oth_padded, src, dx, delta, outside, out):
     """Per-pixel costs of one row into ``out`` (uint8, ``W``): ``ref`` the row's signatures,
-    ``oth_padded`` the other view's row with a -1 column each side, ``vals`` the candidate's
-    values. No data-dependent branches (the padding columns stand for matches outside)."""
+    ``oth_padded`` the other view's row with a -1 column each side, the candidate's value at ``x``
+    ``src[clamp(x + dx)] + delta``. No data-dependent branches (the padding columns stand for
+    matches outside)."""
     w = ref.shape[0]
     for x in range(w):
-        xf = min(max(np.rint(np.float32(x) - vals[x]), np.float32(-1.0)), np.float32(w))
+        v = src[_clamp(x + dx, w)] + delta
+        xf = min(max(np.rint(np.float32(x) - v), np.float32(-1.0)), np.float32(w))
         s = oth_padded[np.int64(xf) + 1]
-        c = _bits(np.uint32(ref[x] ^ s))
+        c = _ctpop32(np.uint32(ref[x] ^ s))
         out[x] = outside if s == -1 else c
+
+
+@njit(cache=True, nogil=True)
+def _column_sums(ring, y, h, r, slots, col):
+    """Running column sums of a candidate's cost rows over the box rows ``clamp(y - r .. y + r)``
+    into ``col[r : r + W]`` (from scratch at row 0, else moved down one row), then its ``r``
+    replicated columns each side. ``ring`` the candidate's cost rows, row ``i`` in slot
+    ``i % slots``."""
+    w = ring.shape[1]
+    if y == 0:
+        col[r : r + w] = 0
+        for i in range(-r, r + 1):
+            row = ring[_clamp(i, h) % slots]
+            for x in range(w):
+                col[r + x] += row[x]
+    else:
+        new = ring[min(y + r, h - 1) % slots]
+        old = ring[max(y - 1 - r, 0) % slots]
+        for x in range(w):
+            col[r + x] += np.int32(new[x]) - np.int32(old[x])
+    for j in range(r):
+        col[j] = col[r]
+        col[r + w + j] = col[r + w - 1]
+
+
+@njit(cache=True, nogil=True)
+def _box_row(col, window, extra, box):
+    """``box[x] = extra + col[x] + ... + col[x + window - 1]``: the box sums of a row from its
+    padded column sums (one vectorisable pass per box column)."""
+    w = box.shape[0]
+    for x in range(w):
+        box[x] = extra + col[x]
+    for j in range(1, window):
+        for x in range(w):
+            box[x] += col[x + j]
+
+
+@njit(cache=True, nogil=True)
+def _take_where_lower(box, bar, src, dx, delta, out, lo, hi):
+    """Where ``box`` is below ``bar``: ``bar`` lowered to it and ``out`` set to the candidate's
+    value ``src[clamp(x + dx)] + delta`` (``lo:hi`` the columns whose neighbour is inside)."""
+    w = box.shape[0]
+    for x in range(lo):
+        if box[x] < bar[x]:
+            bar[x] = box[x]
+            out[x] = src[_clamp(x + dx, w)] + delta
+    for x in range(lo, hi):  # branch-free: vectorisable
+        take = box[x] < bar[x]
+        v = src[x + dx] + delta
+        out[x] = v if take else out[x]
+        bar[x] = min(box[x], bar[x])
+    for x in range(hi, w):
+        if box[x] < bar[x]:
+            bar[x] = box[x]
+            out[x] = src[_clamp(x + dx, w)] + delta
 
 
 @njit(cache=True, nogil=True)
@@ -69,52 +132,81 @@ def choose_kernel(
     h, w = c_ref.shape
     n = cand_m.shape[0]
     r = window // 2
-    ring = np.empty((n, window, w), np.uint8)
-    pad = np.zeros(w + 2 * r, np.int32)  # a row's column sums with r replicated columns each side
-    box = np.empty(w, np.int32)
+    slots = window + 1  # holds rows clamp(y - 1 - r) .. clamp(y + r): the one leaving too
+    ring = np.empty((n, slots, w), np.uint8)
+    cols = np.zeros((n, w + 2 * r), np.int32)  # per candidate, column sums (+ r replicated a side)
     bar = np.empty(w, np.int32)
+    box = np.empty(w, np.int32)
     best = np.empty((h, w), np.float32)
-    vals = np.empty(w, np.float32)
     oth_padded = np.full((h, w + 2), -1, np.int32)  # a match outside the view reads -1
     oth_padded[:, 1 : w + 1] = other
     computed = -1  # the last cost row in the rings (rows are computed in order, once each)
     for y in range(h):
-        last = min(y + r, h - 1)
-        while computed < last:
+        while computed < min(y + r, h - 1):
             computed += 1
             for k in range(n):
-                src = maps[cand_m[k], min(max(computed + cand_dy[k], 0), h - 1)]
-                _values(src, cand_dx[k], cand_delta[k], vals)
-                _cost_row(c_ref[computed], oth_padded[computed], vals, outside, ring[k, computed % window])
+                src = maps[cand_m[k], _clamp(computed + cand_dy[k], h)]
+                row = ring[k, computed % slots]
+                _cost_row(c_ref[computed], oth_padded[computed], src, cand_dx[k], cand_delta[k], outside, row)
         out = best[y]
         for k in range(n):
-            row = ring[k, max(y - r, 0) % window]
-            for x in range(w):
-                pad[r + x] = row[x]
-            for i in range(-r + 1, r + 1):
-                row = ring[k, min(max(y + i, 0), h - 1) % window]
-                for x in range(w):
-                    pad[r + x] += row[x]
-            for j in range(r):
-                pad[j] = pad[r]
-                pad[r + w + j] = pad[r + w - 1]
-            extra = cand_extra[k]
-            for x in range(w):
-                box[x] = extra
-            for j in range(window):
-                for x in range(w):
-                    box[x] += pad[x + j]
+            col = cols[k]
+            _column_sums(ring[k], y, h, r, slots, col)
+            _box_row(col, window, cand_extra[k], box)
             dx, delta = cand_dx[k], cand_delta[k]
-            src = maps[cand_m[k], min(max(y + cand_dy[k], 0), h - 1)]
+            src = maps[cand_m[k], _clamp(y + cand_dy[k], h)]
             if k == 0:
                 for x in range(w):
                     bar[x] = max(box[x], handicap) - handicap
                     out[x] = src[x] + delta
-                continue
-            lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)
-            for x in range(w):
-                if box[x] < bar[x]:
-                    bar[x] = box[x]
-                    xs = x + dx if lo <= x < hi else min(max(x + dx, 0), w - 1)
-                    out[x] = src[xs] + delta
+            else:
+                lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)
+                _take_where_lower(box, bar, src, dx, delta, out, lo, hi)
     return best
+
+
+@njit(cache=True, nogil=True)
+def block_match_kernel(ref, other, dmin, dmax, window, outside):
+    """Winner-take-all integer disparity ``(H, W)`` float32 of the reference signatures ``ref``
+    against ``other`` (int32 ``(H, W)``, -1 where a match counts as outside) over
+    ``dmin..dmax``: per pixel the candidate with the lowest ``window`` box cost (borders
+    replicated), ties to the smaller one. A match outside costs ``outside`` bits."""
+    h, w = ref.shape
+    n = dmax - dmin + 1
+    r = window // 2
+    slots = window + 1
+    ring = np.empty((n, slots, w), np.uint8)
+    cols = np.zeros((n, w + 2 * r), np.int32)
+    best = np.empty(w, np.int32)
+    box = np.empty(w, np.int32)
+    arg = np.empty((h, w), np.float32)
+    computed = -1
+    for y in range(h):
+        while computed < min(y + r, h - 1):
+            computed += 1
+            rr, oo = ref[computed], other[computed]
+            for k in range(n):
+                d = dmin + k
+                out = ring[k, computed % slots]
+                lo, hi = min(max(d, 0), w), max(min(w + d, w), 0)  # columns whose match is inside
+                out[:lo] = outside
+                out[hi:] = outside
+                for x in range(lo, hi):
+                    s = oo[x - d]
+                    c = _ctpop32(np.uint32(rr[x] ^ s))
+                    out[x] = outside if s == -1 else c
+        a = arg[y]
+        for k in range(n):
+            col = cols[k]
+            _column_sums(ring[k], y, h, r, slots, col)
+            _box_row(col, window, 0, box)
+            d = np.float32(dmin + k)
+            if k == 0:
+                best[:] = box
+                a[:] = d
+                continue
+            for x in range(w):  # branch-free: vectorisable
+                take = box[x] < best[x]
+                a[x] = d if take else a[x]
+                best[x] = min(box[x], best[x])
+    return arg

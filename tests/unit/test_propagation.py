@@ -179,6 +179,26 @@ def test_compiled_choice_equals_the_numpy_reference(window):
         _choose(c_ref, other, maps, cands[1:], window, 0)
 
 
+@pytest.mark.parametrize(("h", "w"), [(41, 67), (1, 9), (2, 5), (7, 3)])
+@pytest.mark.parametrize("window", [1, 3, 5, 7])
+def test_compiled_kernels_equal_the_numpy_references_on_any_size(h, w, window):
+    """Running column and box sums replicate the borders as OpenCV does, also on frames smaller
+    than the box: the choice step and the block matching equal their numpy references."""
+    from stereo2view.disparity.propagation import OFFSETS, _choose, _inputs, block_match
+
+    rng = np.random.default_rng(h * 100 + w + window)
+    c_l = census(rng.random((h, w), dtype=np.float32))
+    c_r = census(rng.random((h, w), dtype=np.float32))
+    d = (rng.random((h, w)) * 30 - 8).astype(np.float32)
+    c_ref, other, d = _inputs(c_l, c_r, d, window, dead=min(2, w - 1))
+    cands = [(0, dx, dy, 0.0, 0) for dx, dy in OFFSETS] + [(0, 0, 0, s, 3) for s in (-1.0, 1.0)]
+    ref = _choose(c_ref, other, d[None], cands, window, window, engine="numpy")
+    np.testing.assert_array_equal(_choose(c_ref, other, d[None], cands, window, window), ref)
+    for dmin, dmax in ((-4, 16), (-80, -70), (3, 3), (-200, 200)):
+        ref = block_match(c_l, c_r, dmin, dmax, window, dead=2, engine="numpy")
+        np.testing.assert_array_equal(block_match(c_l, c_r, dmin, dmax, window, dead=2), ref)
+
+
 def test_block_matching_finds_the_scene_in_both_views():
     from stereo2view.disparity.postprocess import lr_check
     from stereo2view.disparity.propagation import block_match
