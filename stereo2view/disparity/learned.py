@@ -237,10 +237,10 @@ class LearnedBackend:
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K. ``work_scale`` (0 < s <= 1) and ``work_pixels`` (a cap on the
     working frame's pixels, 0 = none; the ``fast`` preset: 960 x 540): the chain up to the medians
-    runs on the frame resized to the smaller of the two (:mod:`.work_scale`), its maps come back
-    to input px by nearest neighbour, then the edge median and the sub-pixel polish run once at
-    full resolution (a 1080p frame at 0.5: 0.73 s instead of 2.65 s; dev bad-2 of scenes halved
-    13.2 % against 7.8 % on Middlebury 2006, sgbm halved 14.0 %). ``align_rows`` (default on):
+    runs on the frame resized to the smaller of the two (:mod:`.work_scale`), the edge median
+    included, its maps come back to input px by nearest neighbour, then the sub-pixel polish runs
+    at full resolution (a 1080p frame at 0.5: 0.73 s instead of 2.65 s; dev bad-2 of scenes halved
+    13.0 % against 7.8 % on Middlebury 2006, sgbm halved 14.0 %). ``align_rows`` (default on):
     first, the right view's vertical misalignment is fitted and undone (:mod:`.vertical`; the
     right maps come back on its own pixels), per call or, after :meth:`fix_row_offset`, once for
     all (dev: MiddEval3 bad-2 7.68 -> 7.28 %, KITTI D1 1.86 -> 1.68; a right view 1 px down no
@@ -428,7 +428,7 @@ class LearnedBackend:
             run["d_left"], run["d_right"] = (
                 median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
             )
-        if polish and self.edge_median:  # local: the strips' shared rows cover its window
+        if self.edge_median:  # local: the strips' shared rows cover its window
             maps = edge_weighted_median_views(
                 run["d_left"].cpu().numpy(),
                 run["d_right"].cpu().numpy(),
@@ -490,16 +490,17 @@ class LearnedBackend:
         hs, ws = work_size(h, w, work_scale_for(h, w, self.work_scale, self.work_pixels))
         if (hs, ws) == (h, w):
             return self._estimate_native(pair, drange, prior)
-        # The chain to the medians at the working size; the edge median and the sub-pixel polish
-        # once, at full resolution (dev bad-2 at scale 0.5 lower on 4 of 5 sets than both times).
+        # The chain to the edge median at the working size, the sub-pixel polish at full resolution.
+        # Dev bad-2 of the scenes halved, against the edge median at full resolution too: lower on
+        # 4 of 5 sets (Middlebury 2006 12.97 against 13.20 %; KITTI D1 2.71 against 2.65), the
+        # same views (34.80 against 34.83 dB), a quarter of its time; with the polish at the
+        # working size too, worse on all five (13.58 %).
         sx = ws / w
         small_prior = None if prior is None else downscale_prior(prior, hs, ws, sx)
         disp, carry = self._estimate_native(
             downscale_pair(pair, hs, ws), downscale_range(drange, sx), small_prior, polish=False
         )
         d_l, d_r = (upscale_map(m, h, w, sx) for m in (disp.left, disp.right))
-        if self.edge_median:  # the depth edges onto the full-resolution colour edges
-            d_l, d_r = edge_weighted_median_views(d_l, d_r, pair.left, pair.right, self.edge_median)
         if self.subpixel or self.smooth:  # sub-pixel values of the full-resolution views
             d_l, d_r = polish_views(
                 d_l, d_r, channel_mean(pair.left), channel_mean(pair.right), self.subpixel, self.smooth
@@ -521,7 +522,7 @@ class LearnedBackend:
         self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None, polish: bool = True
     ) -> tuple[Disparity, TemporalPrior]:
         """:meth:`estimate_with_carry` at ``pair``'s own resolution (in row strips above
-        ``max_pixels``); ``polish=False``: without the edge median and the sub-pixel polish."""
+        ``max_pixels``); ``polish=False``: without the sub-pixel polish."""
         h, w = pair.height, pair.width
         rows = max(64, self.max_pixels // max(w, 1))
         strips = row_strips(h, rows, self.overlap)
