@@ -5,7 +5,10 @@
 Makes (once, cached in --work) a 3840x1080 SBS H.264 clip with an AAC track from scikit-image's
 motorcycle pair (upscaled 3x, right view shifted so disparities are signed, panned), runs
 ``stereo2view.pipeline.run`` on it and prints JSON: ``RunResult.seconds`` per stage and per
-frame, frames/s, peak RSS, and whether the output kept every frame and the audio.
+frame, frames/s, peak RSS, and whether the output kept every frame and the audio. The wall time
+a frame includes the setup (model, sampled frames, range, row fit: ``setup_s``);
+``steady_per_frame_s`` is a movie's rate, from the frames written after the first
+``STEADY_AFTER``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+
+STEADY_AFTER = 4  # frames: the steady per-frame time is measured after these
 
 
 def make_clip(path: Path, n: int) -> Path:
@@ -84,10 +90,19 @@ def main() -> None:
     if a.encoder_preset:
         flags["encoder_preset"] = a.encoder_preset
     cfg = build_config([clip], flags, preset=a.preset, output=out)
+    done_at: dict[int, float] = {}  # frames written -> when
+
+    def progress(done: int, _total: int | None) -> None:
+        done_at.setdefault(done, time.perf_counter())
+
     t0 = time.perf_counter()
-    res = run(cfg)
+    res = run(cfg, progress)
     wall = time.perf_counter() - t0
     n = a.frames
+    # A movie's frames: after the setup (model, sampling, range, row fit) and the first frames
+    # (caches, allocations); the wall per frame above includes them.
+    k0 = min(STEADY_AFTER, n - 1)
+    steady = (done_at[n] - done_at[k0]) / (n - k0) if n in done_at and k0 in done_at else None
     video = next(p for p in res.outputs if p.suffix in {".mp4", ".mkv", ".mov"})
     reader = VideoReader(video)
     print(
@@ -105,6 +120,9 @@ def main() -> None:
                 "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
                 "seconds_per_frame": {k: round(v / n, 3) for k, v in res.seconds.items()},
                 "wall_per_frame_s": round(wall / n, 3),
+                "setup_s": round(done_at[0] - t0, 2) if 0 in done_at else None,
+                "steady_per_frame_s": None if steady is None else round(steady, 3),
+                "steady_after_frames": k0,
                 "frames_per_s": round(n / wall, 3),
                 "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
                 "output": str(video),
