@@ -22,7 +22,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-
 STEADY_AFTER = 4  # frames: the steady per-frame time is measured after these
 
 

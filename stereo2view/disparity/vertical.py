@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -29,6 +30,7 @@ import numpy as np
 
 from ..types import Disparity, StereoPair
 from .autorange import matched_points
+from .row_kernel import lanczos_rows
 from .work_scale import downscale_pair
 
 log = logging.getLogger(__name__)
@@ -40,6 +42,7 @@ __all__ = [
     "estimate_on_aligned_rows",
     "fit_row_offset",
     "move_rows",
+    "resample_rows",
     "right_maps_back",
 ]
 
@@ -176,15 +179,35 @@ def fit_row_offset(
 
 def align_right_view(pair: StereoPair, offset: RowOffset) -> StereoPair:
     """``pair`` with the right view's rows resampled by ``offset`` (``R'(x, y) = R(x, y + dy)``,
-    Lanczos over 8x8 px, borders replicated). The kernel keeps the fine texture that sub-pixel
-    matching reads: on KITTI's pair, bad-2 6.32 % against 7.45 with cubic and 6.70 with linear
-    interpolation (MiddEval3: 7.28 / 7.24 / 7.33)."""
+    Lanczos over 8 rows, borders replicated: :func:`resample_rows`). The kernel keeps the fine
+    texture that sub-pixel matching reads: on KITTI's pair, bad-2 6.32 % against 7.45 with cubic
+    and 6.70 with linear interpolation (MiddEval3: 7.28 / 7.24 / 7.33)."""
     if (offset.height, offset.width) != (pair.height, pair.width):
         raise ValueError(f"offset for {offset.width}x{offset.height}, pair {pair.width}x{pair.height}")
-    xs, ys = offset.rows(+1)
-    return replace(
-        pair, right=cv2.remap(pair.right, xs, ys, cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
-    )
+    return replace(pair, right=resample_rows(pair.right, offset))
+
+
+def resample_rows(img: np.ndarray, offset: RowOffset) -> np.ndarray:
+    """``(H, W)`` or ``(H, W, C)`` float32 image read at ``(x, y + dy(x, y))``: bit for bit
+    ``cv2.remap(img, *offset.rows(+1), cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)``
+    (OpenCV's weights on its 1/32 px grid, summed in its order), in half its time, but for what
+    OpenCV's other seven columns add at 1e-30 of the weight (an exact 0 beside a bright pixel
+    stays 0; a NaN or inf does not reach the next columns): only rows
+    move, so the 8x8 window's columns other than the pixel's own weigh nothing and are skipped
+    (:mod:`.row_kernel`; the two halves of the frame side by side)."""
+    src = np.ascontiguousarray(img, dtype=np.float32)
+    if src.ndim == 2:
+        return resample_rows(src[..., None], offset)[..., 0]
+    h = src.shape[0]
+    if src.ndim != 3 or (h, src.shape[1]) != (offset.height, offset.width):
+        raise ValueError(f"image {img.shape} does not match the offset's {offset.height}x{offset.width}")
+    out = np.empty_like(src)
+    field = offset.field
+    with ThreadPoolExecutor(2) as pool:
+        jobs = [pool.submit(lanczos_rows, src, field, y0, y1, out) for y0, y1 in ((0, h // 2), (h // 2, h))]
+        for job in jobs:
+            job.result()
+    return out
 
 
 def move_rows(maps: list[np.ndarray], offset: RowOffset, to_aligned: bool) -> list[np.ndarray]:

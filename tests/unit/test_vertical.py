@@ -14,6 +14,7 @@ from stereo2view.disparity.vertical import (
     align_right_view,
     fit_row_offset,
     move_rows,
+    resample_rows,
 )
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange, StereoPair
@@ -72,6 +73,28 @@ def test_rows_move_to_the_aligned_view_and_back():
     assert np.array_equal(back[2:], m[2:], equal_nan=True)
     mask = move_rows([m > 40], offset, to_aligned=True)[0]
     assert mask.dtype == np.bool_ and np.array_equal(mask[:8], (m > 40)[2:])
+
+
+@pytest.mark.parametrize(("h", "w", "channels"), [(1080, 1920, 3), (37, 53, 3), (5, 7, 0), (3, 4, 1)])
+def test_row_resampling_is_opencvs_lanczos_bit_for_bit(h, w, channels):
+    """Only rows move, so the compiled 8-row sum equals OpenCV's 8x8 Lanczos remap exactly, at
+    the borders (replicated), with an offset, a roll and a scale, a black band included."""
+    rng = np.random.default_rng(h + w)
+    img = rng.random((h, w, channels) if channels else (h, w), dtype=np.float32)
+    img[: h // 4] = 0.0
+    for a, b, c in ((0.3, 0.34, -0.9), (-2.6, 0.0, 0.0), (0.49, -1.5, 3.2)):
+        off = RowOffset(a=a, b=b, c=c, width=w, height=h, n=100, residual=0.1)
+        ref = cv2.remap(img, *off.rows(+1), cv2.INTER_LANCZOS4, borderMode=cv2.BORDER_REPLICATE)
+        ref = ref.reshape(img.shape)  # OpenCV drops a single channel's axis; the shape is kept here
+        got = resample_rows(img, off)
+        assert got.shape == img.shape and got.dtype == np.float32
+        # OpenCV's other seven columns weigh 1e-30 of the pixel's own: beside a black band its
+        # zeros come out as 1e-30 or so, here as 0; every other value is the same, bit for bit
+        tiny = np.abs(ref) < 1e-25
+        np.testing.assert_array_equal(got[~tiny], ref[~tiny])
+        assert np.abs(got[tiny]).max(initial=0.0) < 1e-25
+    with pytest.raises(ValueError, match="does not match"):
+        resample_rows(img[1:], off)
 
 
 def test_a_fixed_offset_is_used_for_every_pair(pair_gt):
