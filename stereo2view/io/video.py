@@ -47,6 +47,7 @@ from stereo2view.errors import InputError, OutputError
 from stereo2view.io import BAD_FRAME_POLICIES
 from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
 from stereo2view.io.mux import STEREO_MODES, AudioCopier, ffmpeg_message, muxer_for
+from stereo2view.io.quantize import quantize
 
 log = logging.getLogger(__name__)
 
@@ -696,11 +697,10 @@ class VideoWriter:
                 ((0, self.out_height - self.height), (0, self.out_width - self.width), (0, 0)),
                 mode="edge",
             )
-        clipped = np.clip(np.nan_to_num(src, nan=0.0), 0.0, 1.0)
         if self._deep:
-            frame = av.VideoFrame.from_ndarray((clipped * 65535.0 + 0.5).astype(np.uint16), format="rgb48le")
+            frame = av.VideoFrame.from_ndarray(quantize(src, np.uint16), format="rgb48le")
         else:
-            frame = av.VideoFrame.from_ndarray((clipped * 255.0 + 0.5).astype(np.uint8), format="rgb24")
+            frame = av.VideoFrame.from_ndarray(quantize(src, np.uint8), format="rgb24")
         if self.color:  # convert with the matrix and range the stream is tagged with
             frame = frame.reformat(
                 format=self._pix_fmt,
