@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import resource
 import subprocess
 import sys
 import time
@@ -47,6 +46,7 @@ from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import channel_mean, propagate_views
 from stereo2view.disparity.vertical import fit_row_offset
+from stereo2view.evaluation.speed import peak_rss_mib
 from stereo2view.heap import retain_freed_memory
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -187,7 +187,7 @@ def main() -> None:
             "backend_estimate_rows_fitted_once": round(t_fast_fixed, 3),
         },
         "sgbm_s": round(t_sgbm, 3),
-        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "peak_rss_mib": round(peak_rss_mib(), 1),
     }
     if a.pipeline_frames:
         script = Path(__file__).with_name("speed_pipeline.py")

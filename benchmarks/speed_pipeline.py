@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import time
 from pathlib import Path
 
@@ -77,6 +76,7 @@ def main() -> None:
         retain_freed_memory()  # as the CLI does
 
     from stereo2view.config import build_config
+    from stereo2view.evaluation.speed import peak_rss_mib
     from stereo2view.io.video import VideoReader
     from stereo2view.pipeline import run
 
@@ -123,7 +123,7 @@ def main() -> None:
                 "steady_per_frame_s": None if steady is None else round(steady, 3),
                 "steady_after_frames": k0,
                 "frames_per_s": round(n / wall, 3),
-                "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                "peak_rss_mib": round(peak_rss_mib(), 1),
                 "output": str(video),
                 "output_frames": reader.frame_count,
                 "output_has_audio": reader.has_audio,

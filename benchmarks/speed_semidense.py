@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import resource
 import time
 
 import numpy as np
@@ -22,6 +21,7 @@ import torch
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.learned import _to_tensor
 from stereo2view.disparity.model.semidense import candidate_range, cost_volumes, regress
+from stereo2view.evaluation.speed import peak_rss_mib
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
 
@@ -93,7 +93,7 @@ def main() -> None:
         sg = create_backend("sgbm")
         sg.estimate(pair, drange)
         out["sgbm"] = {"estimate_s": round(_best(lambda: sg.estimate(pair, drange), a.repeat), 3)}
-    out["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    out["peak_rss_mib"] = round(peak_rss_mib(), 1)
     print(json.dumps(out, indent=2))
 
 

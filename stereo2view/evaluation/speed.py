@@ -37,17 +37,27 @@ log = logging.getLogger(__name__)
 
 
 def peak_rss_mib() -> float:
-    """Process high-water RSS (``getrusage``), MiB."""
+    """Process high-water RSS, MiB: ``VmHWM`` on Linux, else ``getrusage``. Not ``getrusage`` on
+    Linux: its ``ru_maxrss`` survives ``exec``, so a benchmark started by a larger process (a
+    subprocess of another benchmark) would report its parent's size at the fork."""
+    hwm = _status_mib("VmHWM")
+    if hwm is not None:
+        return hwm
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return rss / 2**20 if sys.platform == "darwin" else rss / 1024.0  # bytes on macOS, KiB on Linux
 
 
 def current_rss_mib() -> float | None:
     """Current RSS (``VmRSS`` on Linux), MiB; None where unknown."""
+    return _status_mib("VmRSS")
+
+
+def _status_mib(key: str) -> float | None:
+    """A ``kB`` line of ``/proc/self/status`` (Linux), MiB; None where there is none."""
     try:
         with open("/proc/self/status") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) / 1024.0
     except OSError:
         pass
