@@ -219,8 +219,8 @@ class CompletionNet(nn.Module):
         self._fast = fused_bf16_copy(self)  # type: ignore[assignment]
 
     def _body(self, x: torch.Tensor, img: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """The learned layers: residuals at 1/32 .. 1/2 and the convex weights (float32), and the
-        1/2-scale features (the body's dtype)."""
+        """The learned layers: residuals at 1/32 .. 1/2 (float32) and the 1/2-scale features (the
+        body's dtype)."""
         dt = self.head32.weight.dtype
         if dt != x.dtype:  # the fused copy: bf16 channels-last in, float32 out
             x = x.to(dt).contiguous(memory_format=torch.channels_last)
@@ -237,9 +237,13 @@ class CompletionNet(nn.Module):
         outs = tuple(
             t.to(torch.float32, memory_format=torch.contiguous_format) for t in (r32, r16, r8, r4, r2)
         )
-        # The convex weights as float32 NCHW (the upsampling is twice as fast on that layout); the
-        # 1/2-scale features stay as they are for the refinement.
-        return (*outs, self.upmask(x2).to(torch.float32, memory_format=torch.contiguous_format), x2)
+        return (*outs, x2)  # the 1/2-scale features stay as they are (the refinement, the weights)
+
+    def _upweights(self, x2: torch.Tensor) -> torch.Tensor:
+        """The convex upsampling's weights from the 1/2-scale features, as float32 NCHW (the
+        upsampling is twice as fast on that layout); made after the refinement, so that they and
+        its full-resolution temporaries are not held at once (1080p: 75 MB)."""
+        return self.upmask(x2).to(torch.float32, memory_format=torch.contiguous_format)
 
     def _refine(
         self, img: torch.Tensor, other: torch.Tensor, d_half: torch.Tensor, x2: torch.Tensor
@@ -251,6 +255,7 @@ class CompletionNet(nn.Module):
             d_full = F.interpolate(d_half.float(), scale_factor=2, mode="bilinear", align_corners=False) * 2
             luma = img.float().mean(1, keepdim=True), other.float().mean(1, keepdim=True)
             err = warp_errors(*luma, d_full, REFINE_RADIUS)
+            del luma
         # PixelUnshuffle(2) + 1x1 conv == one stride-2 2x2 conv (channel c*4 + 2i + j of the
         # unshuffled input is pixel (i, j) of channel c): run it per input, in float32, so that no
         # full-resolution concatenation or layout change is made.
@@ -258,9 +263,11 @@ class CompletionNet(nn.Module):
         conv: nn.Conv2d = block[0]  # type: ignore[assignment]
         wgt = conv.weight.float().view(conv.out_channels, -1, 2, 2)
         n_err = err.shape[1]
-        y = F.conv2d(err, wgt[:, :n_err], stride=2) + F.conv2d(img.float(), wgt[:, n_err:], stride=2)
+        y = F.conv2d(err, wgt[:, :n_err], stride=2)
+        del err, d_full  # full resolution: gone before the next full-resolution read
+        y += F.conv2d(img.float(), wgt[:, n_err:], stride=2)
         if conv.bias is not None:  # the fused copy: batch norm folded into the conv
-            y = y + conv.bias.float().view(1, -1, 1, 1)
+            y += conv.bias.float().view(1, -1, 1, 1)
         y = y.to(dt)
         if dt != torch.float32:
             y = y.contiguous(memory_format=torch.channels_last)
@@ -282,7 +289,7 @@ class CompletionNet(nn.Module):
         def norm(x: torch.Tensor) -> torch.Tensor:
             return ((x - c) / s).clamp(-CLAMP, CLAMP)
 
-        img = (inp.image - self.mean) / self.std
+        img = (inp.image - self.mean).div_(self.std)
         # The filled map the outputs start from is not clipped (a near object far from the centre
         # must keep its value); only the network's inputs are.
         base4 = ((filled - c) / s).unsqueeze(1)  # (B, 1, h, w), normalised
@@ -299,7 +306,7 @@ class CompletionNet(nn.Module):
             1,
         )  # (B, feat_dim + 8, h, w)
         body = self._fast if fused else self
-        r32, r16, r8, r4, r2, upw, x2 = body._body(x, img)
+        r32, r16, r8, r4, r2, x2 = body._body(x, img)
         base2 = _up2(base4)
         out2 = base2 + r2  # (B, 1, 2h, 2w), normalised
         if self.refine and self.use_refine and self.upsampling != "fill":
@@ -307,10 +314,10 @@ class CompletionNet(nn.Module):
                 raise ValueError("the refinement needs the other view, shaped like the image")
             c4, s4 = c.unsqueeze(1), s.unsqueeze(1)
             d_half = (out2 * s4 + c4) * (SCALE / 2)  # half-res px
-            r_half = body._refine(img, (inp.other - self.mean) / self.std, d_half, x2)
+            r_half = body._refine(img, (inp.other - self.mean).div_(self.std), d_half, x2)
             out2 = out2 + r_half * (2 / SCALE) / s4
         if self.upsampling == "convex":
-            full = convex_upsample2(out2, upw)  # (B, 1, 4h, 4w), normalised
+            full = convex_upsample2(out2, body._upweights(x2))  # (B, 1, 4h, 4w), normalised
         elif self.upsampling == "bilinear":  # the plain alternative: what the learned upsampling is worth
             full = _up2(out2)
         else:  # "fill": no learned residual at all, the filled stage-1 map (what stage 2 is worth)
@@ -338,13 +345,20 @@ def warp_errors(ref: torch.Tensor, other: torch.Tensor, d: torch.Tensor, radius:
     is locally constant). ``ref``/``other`` ``(B, C, H, W)``, ``d`` ``(B, 1, H, W)`` in px of this
     grid, ``d = x_ref - x_other``; a match outside the frame reads zero."""
     b, c, h, w = ref.shape
+    # Full-resolution temporaries are dropped as soon as they are used (1080p: 8-16 MB each).
     pos = torch.arange(w, device=ref.device, dtype=d.dtype).view(1, 1, 1, w) - d + 1  # +1: zero pad
     x0 = pos.floor()
     frac = (pos - x0).to(ref.dtype)
+    del pos
     i0 = x0.clamp_(0, w).long().expand(b, c, h, w)
+    del x0
     padded_other = F.pad(other, (1, 1))
-    warped = torch.lerp(padded_other.gather(-1, i0), padded_other.gather(-1, i0 + 1), frac)
+    left_of, right_of = padded_other.gather(-1, i0), padded_other.gather(-1, i0 + 1)
+    del i0, padded_other
+    warped = torch.lerp(left_of, right_of, frac)
+    del left_of, right_of, frac
     padded = F.pad(warped, (radius, radius))  # warped(x - o) = padded[..., x - o + R]
+    del warped
     out = ref.new_empty(b, 2 * radius + 1, h, w)
     for o in range(-radius, radius + 1):
         diff = (ref - padded[..., radius - o : radius - o + w]).abs_()

@@ -158,7 +158,7 @@ class SemiDenseNet(nn.Module):
 
     def extract(self, img: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` RGB in [0, 1] (H, W multiples of ``divisor``) -> ``(B, C, H/4, W/4)``."""
-        return self.features((img - self.mean) / self.std)
+        return self.features((img - self.mean).div_(self.std))
 
     def forward(
         self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int, valid_width: int | None = None
@@ -178,7 +178,7 @@ class SemiDenseNet(nn.Module):
         self._fast = fused_bf16_copy(self.features)
 
     def _extract_fused(self, img: torch.Tensor) -> torch.Tensor:
-        x = ((img - self.mean) / self.std).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        x = (img - self.mean).div_(self.std).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
         # float32, channels-last: the correlation's (B, h, w, C) view of it is then free.
         return self._fast(x)
 
