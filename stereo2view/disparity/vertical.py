@@ -89,15 +89,33 @@ class RowOffset:
         return self.largest >= MIN_OFFSET
 
     def rows(self, sign: int) -> tuple[np.ndarray, np.ndarray]:
-        """``cv2.remap`` grids reading each pixel ``(x, y)`` at ``(x, y + sign * dy(x, y))``."""
-        xs = np.ascontiguousarray(
-            np.broadcast_to(np.arange(self.width, dtype=np.float32)[None, :], (self.height, self.width))
-        )
-        return xs, np.arange(self.height, dtype=np.float32)[:, None] + np.float32(sign) * self.field
+        """``cv2.remap`` grids reading each pixel ``(x, y)`` at ``(x, y + sign * dy(x, y))`` (made
+        once a sign and read-only: every frame of a video moves its maps both ways with them)."""
+        if sign not in (-1, 1):
+            raise ValueError(f"sign must be -1 or +1, got {sign}")
+        return self._columns, self._rows_down if sign > 0 else self._rows_up
+
+    @cached_property
+    def _columns(self) -> np.ndarray:
+        xs = np.broadcast_to(np.arange(self.width, dtype=np.float32)[None, :], (self.height, self.width))
+        return _frozen(np.ascontiguousarray(xs))
+
+    @cached_property
+    def _rows_down(self) -> np.ndarray:
+        return _frozen(np.arange(self.height, dtype=np.float32)[:, None] + self.field)
+
+    @cached_property
+    def _rows_up(self) -> np.ndarray:
+        return _frozen(np.arange(self.height, dtype=np.float32)[:, None] - self.field)
 
     def __str__(self) -> str:
         fit = f"{self.n} matches, spread {self.residual:.2f}"
         return f"dy = {self.a:+.2f} {self.b:+.2f} u {self.c:+.2f} v px ({fit})"
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _grey(img: np.ndarray) -> np.ndarray:
