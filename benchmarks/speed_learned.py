@@ -42,7 +42,8 @@ from torch.utils.flop_counter import FlopCounterMode
 from stereo2view.config import load_preset
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.edge_median import edge_weighted_median_views
-from stereo2view.disparity.learned import _to_tensor, fill_inconsistent, median_torch
+from stereo2view.disparity.learned import _to_tensor
+from stereo2view.disparity.lr_maps import fill_inconsistent, median_torch
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import channel_mean, propagate_views
 from stereo2view.disparity.vertical import fit_row_offset

@@ -43,7 +43,7 @@ def _load_builtin() -> None:
     from . import sgbm  # noqa: F401
 
     try:
-        from . import learned  # noqa: F401
+        from . import learned, sgbm_complete  # noqa: F401
     except ImportError:  # learned backends not available yet
         pass
 

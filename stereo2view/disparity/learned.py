@@ -5,10 +5,11 @@ reliability ``r`` -> left-right check and ``r > tau``. The dense maps returned i
 :class:`~stereo2view.types.Disparity` are the semi-dense values with the rest filled from the
 background side; ``valid`` is the semi-dense mask and ``confidence`` is ``r``.
 
-``learned`` (and ``sgbm-complete``): the same stage, then completion, refinement, propagation,
-occlusion fill and medians (:class:`LearnedBackend`); ``valid`` is the semi-dense mask and
+``learned`` (and ``sgbm-complete``, :mod:`.sgbm_complete`): the same stage, then completion,
+refinement, propagation, occlusion fill and medians (:class:`LearnedBackend`; the steps that check
+the two views' maps against each other in :mod:`.lr_maps`); ``valid`` is the semi-dense mask and
 ``confidence`` is ``r`` times the left-right agreement of the final maps
-(:func:`confidence_from_lr_torch`), so a filled or inconsistent pixel is not trusted (the temporal
+(:func:`~.lr_maps.confidence_from_lr_torch`), so a filled or inconsistent pixel is not trusted (the temporal
 filter then leans on its history there, as with sgbm's confidence).
 """
 
@@ -19,7 +20,6 @@ import math
 from dataclasses import astuple
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -30,19 +30,18 @@ from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .borders import flat_margin
 from .edge_median import edge_weighted_median_views
-from .model.completion import fill_background_torch
+from .lr_maps import confidence_from_lr_torch, fill_inconsistent, median_torch
 from .model.full import semi_dense_masks
 from .model.semidense import (
     SCALE,
-    Regression,
     SemiDenseNet,
     candidate_range,
     lr_consistent,
     upsample_to_input,
 )
-from .postprocess import FILL_MEDIAN, check_median_ksize, fill_from_background
+from .postprocess import check_median_ksize, fill_from_background
 from .propagation import channel_mean, propagate_views
-from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW, SGBMBackend
+from .sgbm import SPECKLE_RANGE, SPECKLE_WINDOW
 from .subpixel import SMOOTH_SIGMA, polish_views
 from .vertical import RowAlignment, RowOffset, align_right_view, move_rows, right_maps_back
 from .weights import load_weights
@@ -561,91 +560,6 @@ class LearnedBackend:
         return disp, carry
 
 
-def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: int = 0) -> torch.Tensor:
-    """``|d_ref(x) - d_other(x + sign * d_ref(x))|`` (linear lookup along the row), ``inf`` where
-    the match falls outside the image or within ``dead`` columns of the side it leaves by (the
-    other view's flat margin, :mod:`.borders`); ``(H, W)`` maps without NaN. Left reference:
-    ``sign=-1`` (the match of ``x`` is ``x - d``), right reference ``+1``; as
-    :func:`~.postprocess.lr_error`."""
-    w = d_ref.shape[-1]
-    pos = torch.arange(w, device=d_ref.device, dtype=d_ref.dtype) + sign * d_ref
-    lo, hi = (dead, w) if sign < 0 else (0, w - dead)
-    inside = (pos >= lo - 0.5) & (pos <= hi - 0.5)
-    pos = pos.clamp(0, w - 1)
-    x0 = pos.floor()
-    i0 = x0.long()
-    v = torch.lerp(d_other.gather(-1, i0), d_other.gather(-1, (i0 + 1).clamp(max=w - 1)), pos - x0)
-    return torch.where(inside, (d_ref - v).abs(), torch.full_like(d_ref, float("inf")))
-
-
-def confidence_from_lr_torch(
-    d_left: torch.Tensor,
-    d_right: torch.Tensor,
-    r_left: torch.Tensor,
-    r_right: torch.Tensor,
-    tol: float,
-    margins: tuple[int, int] = (0, 0),
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Confidence of the final ``(H, W)`` maps: stage 1's reliability ``r`` times the left-right
-    agreement of the final maps, ``exp(-0.5 (err / tol)^2)`` (as sgbm's), 0 where the match
-    leaves the other view or lands in its flat margin."""
-    err_l = lr_error_torch(d_left, d_right, -1, margins[1])
-    err_r = lr_error_torch(d_right, d_left, +1, margins[0])
-    c_l, c_r = (torch.exp(-0.5 * torch.square(e / tol)).nan_to_num(0.0) for e in (err_l, err_r))
-    return r_left * c_l, r_right * c_r
-
-
-def speckle_mask(d: torch.Tensor, window: int, max_diff: float) -> torch.Tensor:
-    """``(H, W)`` bool, True on the speckles of the map ``d`` (px): 4-connected regions of fewer
-    than ``window`` pixels whose neighbours step by at most ``max_diff`` px inside the region and
-    by more at its border (OpenCV's speckle filter, in 1/16 px as sgbm runs it)."""
-    q16 = torch.round(d.float() * 16)
-    q = (q16 - q16.min() + 1).cpu().numpy()  # >= 1: 0 marks the speckles
-    if window <= 0 or q.max() > np.iinfo(np.int16).max:  # off, or a span of > 2,000 px: no test
-        return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
-    a = q.astype(np.int16)
-    cv2.filterSpeckles(a, 0, window, round(16 * max_diff))
-    return torch.from_numpy(a == 0).to(d.device)
-
-
-def median_torch(d: torch.Tensor, ksize: int) -> torch.Tensor:
-    """``(H, W)`` map after a ``ksize`` (3 or 5) median, edges replicated (OpenCV's)."""
-    out = cv2.medianBlur(np.ascontiguousarray(d.float().cpu().numpy()), ksize)
-    return torch.from_numpy(out).to(d.device, d.dtype)
-
-
-def fill_inconsistent(
-    d_left: torch.Tensor,
-    d_right: torch.Tensor,
-    tol: float,
-    speckle_window: int = 0,
-    speckle_range: float = SPECKLE_RANGE,
-    margins: tuple[int, int] = (0, 0),
-    median_ksize: int = FILL_MEDIAN,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Both ``(H, W)`` maps with every pixel that fails the left-right check (``tol`` px), or lies
-    on a speckle (:func:`speckle_mask`; ``speckle_window = 0``: none), replaced by the row-wise
-    background fill of the others (the farther bordering value), then a ``median_ksize`` median
-    over the replaced pixels (0 or 1: none), as sgbm's fill. ``margins``: flat-margin widths at
-    the right side of the left view and the left side of the right view (:mod:`.borders`): a
-    match there fails the check."""
-    check_median_ksize(median_ksize)
-    spk = (speckle_window, speckle_range)
-    ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~speckle_mask(d_left, *spk)
-    ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~speckle_mask(d_right, *spk)
-    ok = torch.stack([ok_l, ok_r])
-    filled = fill_background_torch(torch.stack([d_left, d_right]), ok)
-    if median_ksize > 1:
-        med = torch.stack(
-            [
-                torch.from_numpy(cv2.medianBlur(np.ascontiguousarray(f.float().cpu().numpy()), median_ksize))
-                for f in filled
-            ]
-        ).to(filled.device, filled.dtype)
-        filled = torch.where(ok, filled, med)
-    return filled[0], filled[1]
-
-
 def _strip_weights(y0: int, y1: int, height: int, overlap: int) -> np.ndarray:
     """Linear ramps over the ``overlap`` rows a strip shares with a neighbour, 1 elsewhere."""
     n = y1 - y0
@@ -658,71 +572,3 @@ def _strip_weights(y0: int, y1: int, height: int, overlap: int) -> np.ndarray:
     if y1 < height:
         wgt[-overlap:] = np.minimum(wgt[-overlap:], ramp[::-1])
     return wgt
-
-
-@register_backend(
-    "sgbm-complete",
-    "sgbm's left-right-checked map completed and refined by the learned "
-    "completion network (stage-1 features as image context)",
-)
-class SgbmCompletedBackend(LearnedBackend):
-    """The completion network's input contract is "any semi-dense map + mask + confidence +
-    image": here the semi-dense map, mask and confidence come from sgbm, sampled at the feature
-    pixels' centres (input ``4j + 2``), and the stage-1 features only serve as image context.
-
-    ``keep_checked`` (default): the pixels that passed sgbm's left-right check keep sgbm's
-    full-resolution value, and the completed map only fills the others (occlusions, textureless
-    areas, mismatches); then propagation (sgbm's dense maps as the seeds) and the occlusion fill
-    as in ``learned``. ``False``:
-    the completion may overrule them (the network only sees sgbm's map at 1/4 scale, so depth
-    edges blur: dev bad-2 worse on 4 of 5 sets).
-    """
-
-    name = "sgbm-complete"
-
-    def __init__(
-        self, weights: str = "learned_v1", device: str = "auto", keep_checked: bool = True, **kwargs
-    ) -> None:
-        super().__init__(weights, device, **kwargs)
-        self.keep_checked = keep_checked
-        self.sgbm = SGBMBackend()
-        self.version = f"{self.version}+{self.sgbm.version}"
-
-    @torch.inference_mode()
-    def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
-        h, w = left.shape[:2]
-        div = self.net.divisor
-        lt = _to_tensor(left, div).to(self.device)
-        rt = _to_tensor(right, div).to(self.device)
-        fused = self.bf16 and self.device.type == "cpu"
-        fl, fr = self._features(lt, rt, fused)
-        sg = self.sgbm.estimate(StereoPair(left, right), drange)
-        hp, wp = lt.shape[-2:]
-
-        def at_features(m: np.ndarray, fill) -> torch.Tensor:  # (h, w) -> (1, Hp/4, Wp/4) at 4j + 2
-            pad = np.pad(m, ((0, hp - h), (0, wp - w)), mode="constant", constant_values=fill)
-            return torch.from_numpy(np.ascontiguousarray(pad[2::4, 2::4]))[None].to(self.device)
-
-        reg_l = Regression(at_features(sg.left / 4, 0.0), at_features(sg.confidence, 0.0))
-        reg_r = Regression(at_features(sg.right / 4, 0.0), at_features(sg.confidence_right, 0.0))
-        masks = (at_features(sg.valid, False), at_features(sg.valid_right, False))
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
-            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, masks=masks)
-        d_l = out.left.full.float()[0, :h, :w]
-        d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
-        if self.keep_checked:  # sgbm's checked full-resolution values stand
-
-            def keep(d: torch.Tensor, valid: np.ndarray, sgbm_map: np.ndarray) -> torch.Tensor:
-                return torch.where(torch.from_numpy(valid).to(d.device), torch.from_numpy(sgbm_map).to(d), d)
-
-            d_l, d_r = keep(d_l, sg.valid, sg.left), keep(d_r, sg.valid_right, sg.right)
-        return {
-            "d_left": d_l,
-            "d_right": d_r,
-            "r_left": torch.from_numpy(sg.confidence),
-            "r_right": torch.from_numpy(sg.confidence_right),
-            "valid_left": torch.from_numpy(sg.valid),
-            "valid_right": torch.from_numpy(sg.valid_right),
-            "seed_left": torch.from_numpy(sg.left),
-            "seed_right": torch.from_numpy(sg.right),
-        }

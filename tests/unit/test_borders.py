@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from stereo2view.disparity.borders import flat_margin
-from stereo2view.disparity.learned import lr_error_torch
+from stereo2view.disparity.lr_maps import lr_error_torch
 
 
 def _textured(h=60, w=120, seed=0):

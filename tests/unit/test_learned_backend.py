@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from stereo2view.disparity.base import create_backend, list_backends
-from stereo2view.disparity.learned import confidence_from_lr_torch, resolve_device
+from stereo2view.disparity.learned import resolve_device
+from stereo2view.disparity.lr_maps import confidence_from_lr_torch
 from stereo2view.errors import S2VError
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
@@ -124,7 +125,7 @@ def test_occlusion_fill_replaces_inconsistent_pixels_from_the_background(backend
 def test_speckles_are_filled_even_when_both_views_agree():
     import torch
 
-    from stereo2view.disparity.learned import fill_inconsistent, speckle_mask
+    from stereo2view.disparity.lr_maps import fill_inconsistent, speckle_mask
 
     h, w = 48, 96
     ramp = np.tile(np.linspace(-3.0, 5.0, w, dtype=np.float32), (h, 1))  # smooth: no speckle
@@ -145,7 +146,7 @@ def test_speckles_are_filled_even_when_both_views_agree():
 def test_torch_left_right_error_matches_the_numpy_one():
     import torch
 
-    from stereo2view.disparity.learned import lr_error_torch
+    from stereo2view.disparity.lr_maps import lr_error_torch
     from stereo2view.disparity.postprocess import lr_error
 
     rng = np.random.default_rng(1)
@@ -179,7 +180,7 @@ def test_sgbm_complete_keeps_sgbm_checked_values():
 def test_fill_median_smooths_only_the_filled_pixels():
     import torch
 
-    from stereo2view.disparity.learned import fill_inconsistent
+    from stereo2view.disparity.lr_maps import fill_inconsistent
 
     h, w = 40, 60
     d_l = np.zeros((h, w), np.float32)
