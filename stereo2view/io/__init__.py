@@ -5,7 +5,7 @@ Modules (imported on demand, so ``import stereo2view.io.layouts`` does not load 
 * :mod:`~stereo2view.io.layouts`: ``Layout``, ``split_packed``, ``pack_pair``, ``quilt``,
   ``default_quilt_grid``, ``detect_layout``.
 * :mod:`~stereo2view.io.frames`: ``read_image``, ``write_image``, ``find_frames``/``FrameSet`` (OIIO).
-* :mod:`~stereo2view.io.video`: ``VideoReader``, ``VideoWriter`` (PyAV).
+* :mod:`~stereo2view.io.video`: ``VideoReader``; :mod:`~stereo2view.io.video_writer`: ``VideoWriter`` (PyAV).
 * :mod:`~stereo2view.io.exr`: ``write_disparity_exr``, ``read_exr``, ``depth_from_disparity``.
 * :mod:`~stereo2view.io.source`: ``open_stereo_source`` -> ``StereoSource`` of ``StereoPair``.
 """

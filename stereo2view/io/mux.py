@@ -4,7 +4,7 @@ The public muxing API of :mod:`stereo2view.io`: :func:`muxer_for` (extension -> 
 :class:`AudioCopier` (the first audio stream of a source copied, or re-encoded to AAC when the
 container cannot take its codec, shifted to a start time and cut at the video's end),
 :func:`join_segments` (segments remuxed into one file with the audio) and
-:func:`ffmpeg_message` (an FFmpeg error as one line). :class:`~stereo2view.io.video.VideoWriter`
+:func:`ffmpeg_message` (an FFmpeg error as one line). :class:`~stereo2view.io.video_writer.VideoWriter`
 and :mod:`stereo2view.io.segments` build on it.
 """
 

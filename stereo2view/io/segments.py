@@ -5,7 +5,7 @@ Video outputs are written as segments of ``segment_frames`` frames (selection po
 (temporary name, fsync, rename), and a ``manifest.json`` beside them records the settings hash
 and the completed segments with their frame ranges. When every frame is written the segments are
 remuxed, without re-encoding, into ``<output>`` together with the source audio (cut to the video
-length, in sync, exactly as :class:`~stereo2view.io.video.VideoWriter` copies it) and the parts
+length, in sync, exactly as :class:`~stereo2view.io.video_writer.VideoWriter` copies it) and the parts
 folder is removed. Image sequence / EXR folders get a hidden ``.s2v_resume.json`` holding the
 settings hash; with ``--resume`` a frame file is skipped when it exists and its header has the
 expected size (files are only ever renamed into place complete, so a header check suffices).
@@ -40,7 +40,7 @@ from stereo2view.errors import OutputError, S2VError
 from stereo2view.io._atomic import commit, discard, prepare_parent, temp_path
 from stereo2view.io.mux import join_segments
 from stereo2view.io.source import SourceInfo
-from stereo2view.io.video import VideoWriter
+from stereo2view.io.video_writer import VideoWriter
 
 from .._text import plural
 
@@ -129,7 +129,7 @@ class SegmentedVideo:
         """``shared``: other processes write other segments of this output (``--segment``,
         ``--executor ray``): the parts of a run with the same settings are kept, whatever
         ``resume`` says, and :meth:`finish` does not join (see :func:`join_parts`). ``crf`` and
-        ``preset``: the encoder's (:class:`~stereo2view.io.video.VideoWriter`)."""
+        ``preset``: the encoder's (:class:`~stereo2view.io.video_writer.VideoWriter`)."""
         self.crf, self.preset = crf, preset
         self.path, self.info, self.size, self.n = Path(path), info, frame_size, segment_frames
         self.shared = shared

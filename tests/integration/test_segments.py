@@ -18,7 +18,7 @@ from test_resume import _packets, _probe
 
 from stereo2view.config import build_config
 from stereo2view.errors import Cancelled, OutputError
-from stereo2view.io import video as video_io
+from stereo2view.io import video_writer as video_io
 from stereo2view.io.segments import MANIFEST, SegmentedVideo, parts_dir
 from stereo2view.io.source import SourceInfo
 from stereo2view.pipeline import block_segments, run

@@ -13,7 +13,8 @@ import pytest
 from stereo2view.errors import InputError, OutputError
 from stereo2view.io.layouts import Layout, detect_layout, pack_pair, split_packed
 from stereo2view.io.source import open_stereo_source
-from stereo2view.io.video import X264_LOOKAHEAD, VideoReader, VideoWriter, to_float_rgb
+from stereo2view.io.video import VideoReader, to_float_rgb
+from stereo2view.io.video_writer import X264_LOOKAHEAD, VideoWriter
 from stereo2view.synthetic import stereo_frame_pair, write_test_video
 
 N, H, W = 12, 48, 64
