@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from .._text import plural
-from ..analysis import AnalysisOptions, analyze, plot_report
+from ..analysis import AnalysisOptions, analyze
+from ..analysis_plot import plot_report
 from ..config import LAYOUTS
 from ..disparity.vertical import MIN_OFFSET
 from ..errors import OutputError
