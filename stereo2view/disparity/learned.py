@@ -333,25 +333,35 @@ class LearnedBackend:
         the pipeline fits the sampled frames once); ``None``: rows as they are."""
         self.rows.fix(offset)
 
-    def _features(self, lt: torch.Tensor, rt: torch.Tensor, fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        """Stage-1 float32 features of both padded views: the folded bf16 copy when ``fused``."""
+    def _encode(
+        self, left: np.ndarray, right: np.ndarray
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Both ``(h, W, 3)`` views as tensors padded to the net's divisor and their stage-1
+        float32 features: ``(lt, rt, fl, fr)``; on the CPU with ``bf16`` the folded bf16 copy
+        runs (``self.fused``)."""
+        div = self.net.divisor
+        lt = _to_tensor(left, div).to(self.device)
+        rt = _to_tensor(right, div).to(self.device)
         s1 = self.net.stage1
+        fused = self.fused
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
             fl = s1._extract_fused(lt) if fused else s1.extract(lt)
             fr = s1._extract_fused(rt) if fused else s1.extract(rt)
-        return fl.float(), fr.float()
+        return lt, rt, fl.float(), fr.float()
+
+    @property
+    def fused(self) -> bool:
+        """Whether the bf16 inference copies (folded batch norm, channels-last) run: on the CPU."""
+        return self.bf16 and self.device.type == "cpu"
 
     @torch.inference_mode()
     def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
         """One strip: ``(h, W, 3)`` images -> input-scale ``(h, W)`` tensors of both views."""
         h, w = left.shape[:2]
-        div = self.net.divisor
-        lt = _to_tensor(left, div).to(self.device)
-        rt = _to_tensor(right, div).to(self.device)
         kmin, kmax = candidate_range(drange.dmin, drange.dmax)
         s1 = self.net.stage1
-        fused = self.bf16 and self.device.type == "cpu"
-        fl, fr = self._features(lt, rt, fused)
+        fused = self.fused
+        lt, rt, fl, fr = self._encode(left, right)
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
         search = (drange.dmin, drange.dmax)  # input px: what the block-matching seeds search
         if self.narrow_range:  # a second pass over the candidates the scene uses

@@ -12,7 +12,7 @@ import torch
 
 from ..types import DisparityRange, StereoPair
 from .base import register_backend
-from .learned import LearnedBackend, _to_tensor
+from .learned import LearnedBackend
 from .model.semidense import Regression
 from .sgbm import SGBMBackend
 
@@ -50,11 +50,8 @@ class SgbmCompletedBackend(LearnedBackend):
     @torch.inference_mode()
     def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
         h, w = left.shape[:2]
-        div = self.net.divisor
-        lt = _to_tensor(left, div).to(self.device)
-        rt = _to_tensor(right, div).to(self.device)
-        fused = self.bf16 and self.device.type == "cpu"
-        fl, fr = self._features(lt, rt, fused)
+        fused = self.fused
+        lt, rt, fl, fr = self._encode(left, right)
         sg = self.sgbm.estimate(StereoPair(left, right), drange)
         hp, wp = lt.shape[-2:]
 
