@@ -94,11 +94,6 @@ def fill_inconsistent(
     ok = torch.stack([ok_l, ok_r])
     filled = fill_background_torch(torch.stack([d_left, d_right]), ok)
     if median_ksize > 1:
-        med = torch.stack(
-            [
-                torch.from_numpy(cv2.medianBlur(np.ascontiguousarray(f.float().cpu().numpy()), median_ksize))
-                for f in filled
-            ]
-        ).to(filled.device, filled.dtype)
+        med = torch.stack([median_torch(f, median_ksize) for f in filled])
         filled = torch.where(ok, filled, med)
     return filled[0], filled[1]
