@@ -104,6 +104,8 @@ def main() -> None:
     steady = (done_at[n] - done_at[k0]) / (n - k0) if n in done_at and k0 in done_at else None
     video = next(p for p in res.outputs if p.suffix in {".mp4", ".mkv", ".mov"})
     reader = VideoReader(video)
+    from stereo2view.disparity.model.precision import cpu_has_native_bf16
+
     print(
         json.dumps(
             {
@@ -114,6 +116,8 @@ def main() -> None:
                 "model_options": a.model_option,
                 "encoder_preset": cfg.output.encoder_preset,
                 "range": list(a.range),
+                "cpu": _cpu_model(),
+                "cpu_native_bf16": cpu_has_native_bf16(),  # the learned nets' precision (bf16="auto")
                 "system_malloc": a.system_malloc,
                 "temporal_prior": not a.no_temporal_prior,
                 "seconds_total": {k: round(v, 2) for k, v in res.seconds.items()},
@@ -131,6 +135,17 @@ def main() -> None:
             indent=2,
         )
     )
+
+
+def _cpu_model() -> str | None:
+    """The CPU's model name (``/proc/cpuinfo``), where the system says."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ def register(subparsers) -> None:
     s.add_argument("--threads", type=int, default=2)
     s.add_argument("--workers", type=int, default=1, help="data-generation processes")
     s.add_argument("--device", default="cpu", help="cpu or cuda")
-    s.add_argument("--no-bf16", action="store_true", help="train the feature net in float32")
+    _bf16_flag(s)
     s.set_defaults(func=run_semidense)
     f = sub.add_parser(
         "full",
@@ -89,12 +89,23 @@ def register(subparsers) -> None:
     f.add_argument("--threads", type=int, default=2)
     f.add_argument("--workers", type=int, default=1, help="data-generation processes")
     f.add_argument("--device", default="cpu", help="cpu or cuda")
+    _bf16_flag(f)
     f.set_defaults(func=run_full)
     e = sub.add_parser("export", help="write a checkpoint as shipped weights (safetensors + json)")
     e.add_argument("checkpoint", type=Path)
     e.add_argument("--name", default="semidense_v1")
     e.add_argument("--dest", type=Path, default=None, help="folder (default: the package's weights/)")
     e.set_defaults(func=run_export)
+
+
+def _bf16_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--bf16",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="bfloat16 autocast: 'auto' where the hardware computes it (AVX512-BF16/AMX, a bf16 "
+        "GPU), else float32 (emulated bf16 is slower)",
+    )
 
 
 def run_semidense(args) -> int:
@@ -113,7 +124,7 @@ def run_semidense(args) -> int:
         workers=args.workers,
         device=args.device,
         max_hours=args.max_hours,
-        bf16=not args.no_bf16,
+        bf16=args.bf16,
     )
     logging.getLogger("stereo2view").setLevel(logging.INFO)
     train_semidense(cfg, progress=_progress(args))
@@ -149,6 +160,7 @@ def run_full(args) -> int:
         workers=args.workers,
         device=args.device,
         max_hours=args.max_hours,
+        bf16=args.bf16,
     )
     logging.getLogger("stereo2view").setLevel(logging.INFO)
     train_full(cfg, progress=_progress(args))

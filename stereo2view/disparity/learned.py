@@ -32,6 +32,7 @@ from .borders import flat_margin
 from .edge_median import edge_weighted_median_views
 from .lr_maps import confidence_from_lr_torch, fill_inconsistent, median_torch
 from .model.full import semi_dense_masks
+from .model.precision import resolve_bf16
 from .model.semidense import (
     SCALE,
     SemiDenseNet,
@@ -83,13 +84,15 @@ class SemiDenseBackend:
     """Stage-1 model over any signed range ``[dmin, dmax]`` given at run time.
 
     ``tau``: reliability threshold (paper: 0.3 with the left-right check). ``lr_tol``: left-right
-    tolerance in input px. ``bf16``: bfloat16 feature extraction on the CPU (float32 correlation).
+    tolerance in input px. ``bf16``: bfloat16 feature extraction (float32 correlation): ``True``,
+    ``False`` or ``"auto"`` (where the CPU computes bf16: :mod:`.model.precision`); the folded
+    inference copy runs in either.
     """
 
     name = "semidense"
 
     def __init__(
-        self, weights: str = "semidense_v1", tau: float = 0.3, lr_tol: float = 1.0, bf16: bool = True
+        self, weights: str = "semidense_v1", tau: float = 0.3, lr_tol: float = 1.0, bf16: bool | str = "auto"
     ) -> None:
         if not 0.0 <= tau < 1.0:
             raise ValueError(f"tau must be in [0, 1), got {tau}")
@@ -97,9 +100,9 @@ class SemiDenseBackend:
         self.net = SemiDenseNet(**card["config"])
         self.net.load_state_dict(state)
         self.net.eval()
-        if bf16:
-            self.net.freeze_for_inference()
-        self.tau, self.lr_tol, self.bf16 = tau, lr_tol, bf16
+        self.bf16 = resolve_bf16(bf16, torch.device("cpu"))
+        self.net.freeze_for_inference(torch.bfloat16 if self.bf16 else torch.float32)
+        self.tau, self.lr_tol = tau, lr_tol
         self.version = f"{weights}@{card['sha256'][:12]}"
 
     def estimate_raw(self, pair: StereoPair, drange: DisparityRange) -> dict[str, np.ndarray]:
@@ -111,7 +114,7 @@ class SemiDenseBackend:
         left, right = _to_tensor(pair.left, div), _to_tensor(pair.right, div)
         kmin, kmax = candidate_range(drange.dmin, drange.dmax)
         reg_l, reg_r = self.net.infer(
-            left, right, kmin, kmax, valid_width=math.ceil(w / 4), bf16=self.bf16, fused=self.bf16
+            left, right, kmin, kmax, valid_width=math.ceil(w / 4), bf16=self.bf16, fused=True
         )
         with torch.inference_mode():
             dl, rl = upsample_to_input(reg_l, h, w)
@@ -199,12 +202,14 @@ def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]
 class LearnedBackend:
     """Semi-dense stage + completion/refinement (``FullNet``) over any signed range at run time.
 
-    ``device``: ``cpu``, ``cuda`` or ``auto``. ``upsampling``: ``convex`` (learned, the default),
-    ``bilinear`` (to measure what the learned refinement is worth) or ``fill`` (no completion: the
-    background-filled stage-1 map, to measure what stage 2 is worth). ``keep_semidense``: the
-    pixels of the semi-dense map keep their stage-1 value and stage 2 only fills the holes
-    (the paper lets it overrule them). ``refinement=False`` skips the local-cost refinement
-    (evaluation). After the network, census hypothesis propagation (:mod:`.propagation`;
+    ``device``: ``cpu``, ``cuda`` or ``auto``. ``bf16``: the networks in bfloat16, ``True``,
+    ``False`` or ``"auto"`` (where the hardware computes it, :mod:`.model.precision`; on the CPU
+    the batch-norm-folded channels-last copies run in either). ``upsampling``: ``convex``
+    (learned, the default), ``bilinear`` (to measure what the learned refinement is worth) or
+    ``fill`` (no completion: the background-filled stage-1 map, to measure what stage 2 is worth).
+    ``keep_semidense``: the pixels of the semi-dense map keep their stage-1 value and stage 2 only
+    fills the holes (the paper lets it overrule them). ``refinement=False`` skips the local-cost
+    refinement (evaluation). After the network, census hypothesis propagation (:mod:`.propagation`;
     ``propagation`` = rounds at half and at full resolution, ``(0, 0)`` = off) lets each pixel
     take stage 1's own value (thin near structures the completion smoothed away), then a
     neighbour's value, where its match fits better (fattened edges), then
@@ -255,7 +260,7 @@ class LearnedBackend:
         device: str = "auto",
         max_pixels: int = 2_400_000,
         overlap: int = 96,
-        bf16: bool = True,
+        bf16: bool | str = "auto",
         upsampling: str = "convex",
         keep_semidense: bool = False,
         refinement: bool = True,
@@ -302,10 +307,12 @@ class LearnedBackend:
         self.net = FullNet(**card["config"])
         self.net.load_state_dict(state)
         self.net.eval().to(self.device)
-        self.bf16 = bf16
-        if bf16 and self.device.type == "cpu":
-            self.net.stage1.freeze_for_inference()
-            self.net.completion.freeze_for_inference()
+        self.bf16 = resolve_bf16(bf16, self.device)
+        log.debug("%s on %s in %s", weights, self.device, "bfloat16" if self.bf16 else "float32")
+        if self.device.type == "cpu":  # the folded channels-last copies, in bf16 where it is native
+            dtype = torch.bfloat16 if self.bf16 else torch.float32
+            self.net.stage1.freeze_for_inference(dtype)
+            self.net.completion.freeze_for_inference(dtype)
         self.max_pixels, self.overlap = max_pixels, overlap
         if upsampling not in ("convex", "bilinear", "fill"):
             raise ValueError(f"upsampling must be 'convex', 'bilinear' or 'fill', got {upsampling!r}")
@@ -337,8 +344,7 @@ class LearnedBackend:
         self, left: np.ndarray, right: np.ndarray
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Both ``(h, W, 3)`` views as tensors padded to the net's divisor and their stage-1
-        float32 features: ``(lt, rt, fl, fr)``; on the CPU with ``bf16`` the folded bf16 copy
-        runs (``self.fused``)."""
+        float32 features: ``(lt, rt, fl, fr)``; on the CPU the folded copy runs (``self.fused``)."""
         div = self.net.divisor
         lt = _to_tensor(left, div).to(self.device)
         rt = _to_tensor(right, div).to(self.device)
@@ -351,8 +357,9 @@ class LearnedBackend:
 
     @property
     def fused(self) -> bool:
-        """Whether the bf16 inference copies (folded batch norm, channels-last) run: on the CPU."""
-        return self.bf16 and self.device.type == "cpu"
+        """Whether the inference copies (folded batch norm, channels-last; bf16 where it is
+        native, else float32) run: on the CPU."""
+        return self.device.type == "cpu"
 
     @torch.inference_mode()
     def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:

@@ -32,6 +32,7 @@ import torch
 import torch.nn.functional as F
 
 from ..disparity.model.full import FullNet
+from ..disparity.model.precision import resolve_bf16
 from ..disparity.model.semidense import candidate_range
 from .data import Batch, SceneStream, make_batch, scene_loader
 from .losses import stage1_loss, to_feature_scale
@@ -63,7 +64,7 @@ class FullTrainConfig:
     val_scenes: int = 32
     textures: str = "permissive"  # "permissive" (shipped weights) or "all" (comparison runs only)
     ranges: str = "movie"
-    bf16: bool = True
+    bf16: bool | str = "auto"  # bf16 autocast: True, False or "auto" (where the hardware has it)
     min_layers: int = 1
     max_layers: int = 8
     photo_prob: float = 0.85  # real footage is photo-textured: procedural patterns are the minority
@@ -160,9 +161,10 @@ def batch_losses(net: FullNet, batch: Batch, consistency: float = 0.0) -> dict[s
 
 
 @torch.no_grad()
-def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
+def validate(net: FullNet, batches: list[Batch], bf16: bool = True) -> dict[str, float]:
     """Dense bad-2 / EPE (all pixels) of the completed left map and of the background-filled
-    stage-1 map it starts from, plus the semi-dense density."""
+    stage-1 map it starts from, plus the semi-dense density (``bf16``: autocast, as the run
+    trains)."""
     from ..disparity.model.completion import fill_background_torch
 
     was_training = net.training
@@ -171,7 +173,7 @@ def validate(net: FullNet, batches: list[Batch]) -> dict[str, float]:
     n = 0
     for b in batches:
         kmin, kmax = candidate_range(*b.drange)
-        with torch.autocast(b.left.device.type, dtype=torch.bfloat16):
+        with torch.autocast(b.left.device.type, dtype=torch.bfloat16, enabled=bf16):
             out = net(b.left, b.right, kmin, kmax)
         d = out.left.full.float()
         gt = b.disp_left
@@ -307,6 +309,8 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
     net.train()
     t_start = time.time()
     t_last = t_start
+    bf16 = resolve_bf16(cfg.bf16, torch.device(cfg.device))
+    log.info("autocast: %s", "bf16" if bf16 else "float32")
     it = iter(loader)
     try:
         while step < cfg.steps:
@@ -319,7 +323,7 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
             scale = _lr_scale(step, cfg)
             for g in opt.param_groups:
                 g["lr"] = scale * (cfg.stage1_lr if g["name"] == "stage1" else cfg.completion_lr)
-            with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
+            with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=bf16):
                 losses = batch_losses(net, batch, cfg.consistency)
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
@@ -343,7 +347,7 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
             if step % cfg.checkpoint_every == 0:
                 save()
             if step % cfg.val_every == 0:
-                v = validate(ema_net if ema_net is not None else net, val_batches)
+                v = validate(ema_net if ema_net is not None else net, val_batches, bf16=bf16)
                 _write_row(
                     cfg.out / "val.csv",
                     {"step": step, "wall_s": round(wall, 1), **{k: round(x, 5) for k, x in v.items()}},

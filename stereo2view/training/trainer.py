@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..disparity.model.precision import resolve_bf16
 from ..disparity.model.semidense import SemiDenseNet, candidate_range, lr_consistent, upsample_to_input
 from .data import Batch, SceneStream, make_batch, scene_loader
 from .losses import stage1_loss, to_feature_scale
@@ -46,7 +47,7 @@ class TrainConfig:
     device: str = "cpu"
     workers: int = 1
     max_hours: float | None = None  # stop (with a checkpoint) after this much wall time
-    bf16: bool = True  # bf16 autocast for the feature net (as at inference); correlation in fp32
+    bf16: bool | str = "auto"  # bf16 autocast of the feature net: True, False or "auto" (native only)
 
 
 def progress_fraction(step: int, wall_s: float, cfg: TrainConfig) -> float:
@@ -85,14 +86,17 @@ def batch_loss(net: SemiDenseNet, batch: Batch, ur_threshold: float) -> dict[str
 
 
 @torch.no_grad()
-def validate(net: SemiDenseNet, batches: list[Batch], tau: float = 0.3, lr_tol: float = 1.0) -> dict:
-    """bad-2 on kept pixels and density (of non-occluded GT pixels) of the semi-dense map."""
+def validate(
+    net: SemiDenseNet, batches: list[Batch], tau: float = 0.3, lr_tol: float = 1.0, bf16: bool = True
+) -> dict:
+    """bad-2 on kept pixels and density (of non-occluded GT pixels) of the semi-dense map
+    (``bf16``: the features in bfloat16, as the run trains them)."""
     net.eval()
     bad = kept = total = 0
     bad_dense = 0
     for b in batches:
         kmin, kmax = candidate_range(*b.drange)
-        reg_l, reg_r = net.infer(b.left, b.right, kmin, kmax, bf16=True)
+        reg_l, reg_r = net.infer(b.left, b.right, kmin, kmax, bf16=bf16)
         h, w = b.left.shape[-2:]
         dl, rl = upsample_to_input(reg_l, h, w)
         dr, _ = upsample_to_input(reg_r, h, w)
@@ -194,6 +198,8 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
 
     net.train()
     t_last = time.time()
+    bf16 = resolve_bf16(cfg.bf16, torch.device(cfg.device))
+    log.info("autocast: %s", "bf16" if bf16 else "float32")
     it = iter(loader)
     try:
         while step < cfg.steps:
@@ -204,7 +210,7 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
             lr = lr_at(progress_fraction(step, wall, cfg), cfg)
             for g in opt.param_groups:
                 g["lr"] = lr
-            with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=cfg.bf16):
+            with torch.autocast(cfg.device, dtype=torch.bfloat16, enabled=bf16):
                 losses = batch_loss(net, batch, cfg.ur_threshold)
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
@@ -230,7 +236,7 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                 save()
             if step % cfg.val_every == 0 or step == cfg.steps:
-                v = validate(net, val_batches)
+                v = validate(net, val_batches, bf16=bf16)
                 _write_row(
                     cfg.out / "val.csv",
                     {"step": step, "wall_s": round(wall, 1), **{k: round(x, 5) for k, x in v.items()}},

@@ -192,6 +192,24 @@ def test_fused_bf16_inference_copy_matches_float():
     assert (fast - ref).abs().mean() < 0.05 * ref.abs().mean()
 
 
+def test_fused_float32_copy_holds_the_bf16_weights():
+    # Where bf16 is emulated the folded copy runs in float32: the same maps up to rounding.
+    torch.manual_seed(0)
+    net = CompletionNet().eval()
+    with torch.no_grad():
+        _perturb(net, batch_norm=True)
+        net.freeze_for_inference(torch.float32)
+        ref = net(_inputs(seed=4)).full
+        fast = net(_inputs(seed=4), fused=True).full
+    assert net._fast.channels_last and not net.channels_last
+    assert fast.dtype == torch.float32
+    assert (fast - ref).abs().mean() < 0.01 * ref.abs().mean()  # bf16-rounded weights only
+    weights32 = [p.detach() for p in net._fast.parameters()]
+    net.freeze_for_inference(torch.bfloat16)
+    for w32, w16 in zip(weights32, net._fast.parameters(), strict=True):
+        assert torch.equal(w32, w16.detach().float())  # the bf16 copy's weights, exactly
+
+
 def test_outliers_of_the_filled_map_are_not_clipped():
     # A near object far outside the robust spread of a flat background keeps its disparity.
     d = torch.zeros(1, 16, 24)

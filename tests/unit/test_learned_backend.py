@@ -84,6 +84,20 @@ def test_device_choice():
             resolve_device("cuda")
 
 
+def test_bf16_and_float32_copies_give_the_same_maps():
+    import torch
+
+    drange = DisparityRange(-16, 16)
+    pair, _ = synthetic_pair(192, 96, drange, seed=5)
+    maps = {}
+    for bf16 in (True, False):
+        be = create_backend("learned", device="cpu", bf16=bf16)
+        assert be.bf16 is bf16 and be.fused
+        assert be.net.completion._fast.head32.weight.dtype == (torch.bfloat16 if bf16 else torch.float32)
+        maps[bf16] = be.estimate(pair, drange).left
+    assert np.median(np.abs(maps[True] - maps[False])) < 0.25
+
+
 def test_wrong_architecture_is_refused():
     with pytest.raises(S2VError, match="not the full model"):
         create_backend("learned", weights="semidense_v1")

@@ -143,6 +143,23 @@ def test_fused_bf16_inference_matches_float32():
     assert agree > 0.9
 
 
+def test_fused_float32_inference_matches_the_modules():
+    torch.manual_seed(1)
+    net = SemiDenseNet()
+    net.train()
+    with torch.no_grad():
+        for _ in range(3):
+            net.extract(torch.rand(2, 3, 64, 128))
+    net.eval()
+    left = torch.rand(1, 3, 64, 128)
+    right = torch.roll(left, -8, dims=-1)
+    ref, _ = net.infer(left, right, -4, 4, bf16=False)
+    fast, _ = net.infer(left, right, -4, 4, bf16=False, fused=True)  # builds the float32 copy
+    assert net._fast_dtype == torch.float32
+    assert ((ref.disp - fast.disp).abs() < 0.05).float().mean() > 0.99  # bf16-rounded weights only
+    assert (ref.reliability - fast.reliability).abs().mean() < 0.01
+
+
 def test_reliability_ignores_candidates_far_from_the_peak():
     """A wider range adds far candidates; the peak's reliability and sub-pixel value stay put."""
     near = torch.tensor([0.0, 1.0, 3.0, 2.0, 0.0]).view(1, 5, 1, 1)

@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..postprocess import bordering_valid, row_fill
-from .features import ResBlock, conv_bn, fused_bf16_copy
+from .features import ResBlock, conv_bn, fused_copy
 
 SCALE = 4  # input px per feature px (stage 1)
 MIN_SPREAD = 2.0  # feature px: the normalising spread of a near-flat scene
@@ -159,6 +159,7 @@ class CompletionNet(nn.Module):
     mean: torch.Tensor
     std: torch.Tensor
     _fast: CompletionNet
+    channels_last = False  # True on the folded inference copy (:func:`.features.fused_copy`)
 
     def __init__(
         self,
@@ -213,16 +214,18 @@ class CompletionNet(nn.Module):
             return []
         return [*self.ref_feat.parameters(), *self.ref_net.parameters(), *self.ref_head.parameters()]
 
-    def freeze_for_inference(self) -> None:
-        """Build the bf16, channels-last, batch-norm-folded copy that ``forward(fused=True)`` runs;
-        call again after changing the weights."""
-        self._fast = fused_bf16_copy(self)  # type: ignore[assignment]
+    def freeze_for_inference(self, dtype: torch.dtype = torch.bfloat16) -> None:
+        """Build the ``dtype``, channels-last, batch-norm-folded copy that ``forward(fused=True)``
+        runs (:func:`.features.fused_copy`); call again after changing the weights."""
+        self.__dict__.pop("_fast", None)  # not copied into the new copy
+        # Held outside the module tree: not in state_dict(), not copied by a later freeze.
+        object.__setattr__(self, "_fast", fused_copy(self, dtype))
 
     def _body(self, x: torch.Tensor, img: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The learned layers: residuals at 1/32 .. 1/2 (float32) and the 1/2-scale features (the
         body's dtype)."""
         dt = self.head32.weight.dtype
-        if dt != x.dtype:  # the fused copy: bf16 channels-last in, float32 out
+        if self.channels_last:  # the fused copy: its dtype, channels-last in, float32 out
             x = x.to(dt).contiguous(memory_format=torch.channels_last)
             img = img.to(dt).contiguous(memory_format=torch.channels_last)
         e4 = self.enc4(x)
@@ -269,7 +272,7 @@ class CompletionNet(nn.Module):
         if conv.bias is not None:  # the fused copy: batch norm folded into the conv
             y += conv.bias.float().view(1, -1, 1, 1)
         y = y.to(dt)
-        if dt != torch.float32:
+        if self.channels_last:
             y = y.contiguous(memory_format=torch.channels_last)
         x = torch.cat([block[1:](y), x2.to(dt)], 1)
         return self.ref_head(self.ref_net(x)).float()

@@ -30,9 +30,14 @@ def conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, act: bool = True) 
     return nn.Sequential(*layers)
 
 
-def fused_bf16_copy(module: nn.Module) -> nn.Module:
+def fused_copy(module: nn.Module, dtype: torch.dtype = torch.bfloat16) -> nn.Module:
     """An eval-mode copy of ``module`` with every ``Sequential(Conv2d, BatchNorm2d, ...)`` folded
-    into one convolution, in bfloat16 and channels-last (fast oneDNN kernels on AMX/AVX-512 CPUs)."""
+    into one convolution, channels-last, in ``dtype``: bfloat16 on CPUs that compute it
+    (AMX/AVX512-BF16), float32 elsewhere (:mod:`.precision`). The folded weights pass through
+    bfloat16 in either, so the float32 copy holds the bf16 copy's weights exactly and the two
+    differ only in the rounding of activations (the nets trained under bf16 autocast; with
+    unrounded float32 weights the dev views scored 35.72 dB against 35.85). The copy's
+    ``channels_last`` attribute is ``True``."""
     import copy
 
     from torch.nn.utils.fusion import fuse_conv_bn_eval
@@ -47,7 +52,9 @@ def fused_bf16_copy(module: nn.Module) -> nn.Module:
         ):
             mod[0] = fuse_conv_bn_eval(mod[0], mod[1])
             mod[1] = nn.Identity()
-    return fast.to(dtype=torch.bfloat16, memory_format=torch.channels_last)  # type: ignore[call-overload]
+    fast = fast.to(dtype=torch.bfloat16)  # type: ignore[call-overload]
+    setattr(fast, "channels_last", True)  # noqa: B010 - a plain attribute, not a module
+    return fast.to(dtype=dtype, memory_format=torch.channels_last)  # type: ignore[call-overload]
 
 
 class ResBlock(nn.Module):

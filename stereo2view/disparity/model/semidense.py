@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .features import FEATURE_NETS, fused_bf16_copy
+from .features import FEATURE_NETS, fused_copy
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -135,6 +135,8 @@ class SemiDenseNet(nn.Module):
 
     mean: torch.Tensor
     std: torch.Tensor
+    _fast: nn.Module  # the folded inference copy (freeze_for_inference)
+    _fast_dtype: torch.dtype
 
     def __init__(
         self, features: str = "s2d_unet_v1", feature_kwargs: dict | None = None, init_scale: float = 14.0
@@ -170,15 +172,19 @@ class SemiDenseNet(nn.Module):
             cl, cr = cost_volumes(fl, fr, kmin, kmax, self.log_scale.exp(), valid_width)
         return regress(cl, kmin, keep_log_prob=True), regress(cr, kmin, keep_log_prob=True)
 
-    def freeze_for_inference(self) -> None:
-        """Build a bf16, channels-last copy of the extractor with batch norm folded into the convs.
+    def freeze_for_inference(self, dtype: torch.dtype = torch.bfloat16) -> None:
+        """Build a ``dtype``, channels-last copy of the extractor with batch norm folded into the
+        convs (:func:`.features.fused_copy`).
 
         Used by :meth:`infer` with ``fused=True``; call again after changing the weights.
         """
-        self._fast = fused_bf16_copy(self.features)
+        # Held outside the module tree: not in state_dict().
+        object.__setattr__(self, "_fast", fused_copy(self.features, dtype))
+        self._fast_dtype = dtype
 
     def _extract_fused(self, img: torch.Tensor) -> torch.Tensor:
-        x = (img - self.mean).div_(self.std).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        x = (img - self.mean).div_(self.std).to(self._fast_dtype)
+        x = x.contiguous(memory_format=torch.channels_last)
         # float32, channels-last: the correlation's (B, h, w, C) view of it is then free.
         return self._fast(x)
 
@@ -194,11 +200,12 @@ class SemiDenseNet(nn.Module):
         bf16: bool = True,
         fused: bool = False,
     ) -> tuple[Regression, Regression]:
-        """Inference path: features in bf16 when asked (autocast, or the folded bf16 copy from
-        :meth:`freeze_for_inference` with ``fused=True``), float32 cost in row chunks."""
+        """Inference path: features in bf16 when asked (autocast, or with ``fused=True`` the
+        folded copy from :meth:`freeze_for_inference`, in bf16 or float32 by ``bf16`` when it is
+        built here), float32 cost in row chunks."""
         if fused:
             if getattr(self, "_fast", None) is None:
-                self.freeze_for_inference()
+                self.freeze_for_inference(torch.bfloat16 if bf16 else torch.float32)
             fl, fr = self._extract_fused(left), self._extract_fused(right)
         else:
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
