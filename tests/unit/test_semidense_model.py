@@ -126,17 +126,21 @@ def test_infer_is_flat_in_range_memory_layout():
     assert np.isfinite(reg_l.disp.numpy()).all()
 
 
-def test_fused_bf16_inference_matches_float32():
+def _folding_case() -> tuple[SemiDenseNet, torch.Tensor, torch.Tensor]:
+    """A net with non-trivial batch-norm statistics (so folding them matters) and a pair."""
     torch.manual_seed(1)
     net = SemiDenseNet()
-    # Non-trivial batch-norm statistics so folding them matters.
     net.train()
     with torch.no_grad():
         for _ in range(3):
             net.extract(torch.rand(2, 3, 64, 128))
     net.eval()
     left = torch.rand(1, 3, 64, 128)
-    right = torch.roll(left, -8, dims=-1)
+    return net, left, torch.roll(left, -8, dims=-1)
+
+
+def test_fused_bf16_inference_matches_float32():
+    net, left, right = _folding_case()
     ref, _ = net.infer(left, right, -4, 4, bf16=False)
     fast, _ = net.infer(left, right, -4, 4, fused=True)
     agree = ((ref.disp - fast.disp).abs() < 0.25).float().mean()
@@ -144,15 +148,7 @@ def test_fused_bf16_inference_matches_float32():
 
 
 def test_fused_float32_inference_matches_the_modules():
-    torch.manual_seed(1)
-    net = SemiDenseNet()
-    net.train()
-    with torch.no_grad():
-        for _ in range(3):
-            net.extract(torch.rand(2, 3, 64, 128))
-    net.eval()
-    left = torch.rand(1, 3, 64, 128)
-    right = torch.roll(left, -8, dims=-1)
+    net, left, right = _folding_case()
     ref, _ = net.infer(left, right, -4, 4, bf16=False)
     fast, _ = net.infer(left, right, -4, 4, bf16=False, fused=True)  # builds the float32 copy
     assert net._fast_dtype == torch.float32
