@@ -32,7 +32,7 @@ from .borders import flat_margin
 from .edge_median import edge_weighted_median_views
 from .lr_maps import confidence_from_lr_torch, fill_inconsistent, median_torch
 from .model.full import semi_dense_masks
-from .model.precision import resolve_bf16
+from .model.precision import inference_dtype, resolve_bf16
 from .model.semidense import (
     SCALE,
     SemiDenseNet,
@@ -101,7 +101,7 @@ class SemiDenseBackend:
         self.net.load_state_dict(state)
         self.net.eval()
         self.bf16 = resolve_bf16(bf16, torch.device("cpu"))
-        self.net.freeze_for_inference(torch.bfloat16 if self.bf16 else torch.float32)
+        self.net.freeze_for_inference(inference_dtype(self.bf16))
         self.tau, self.lr_tol = tau, lr_tol
         self.version = f"{weights}@{card['sha256'][:12]}"
 
@@ -310,9 +310,8 @@ class LearnedBackend:
         self.bf16 = resolve_bf16(bf16, self.device)
         log.debug("%s on %s in %s", weights, self.device, "bfloat16" if self.bf16 else "float32")
         if self.device.type == "cpu":  # the folded channels-last copies, in bf16 where it is native
-            dtype = torch.bfloat16 if self.bf16 else torch.float32
-            self.net.stage1.freeze_for_inference(dtype)
-            self.net.completion.freeze_for_inference(dtype)
+            self.net.stage1.freeze_for_inference(inference_dtype(self.bf16))
+            self.net.completion.freeze_for_inference(inference_dtype(self.bf16))
         self.max_pixels, self.overlap = max_pixels, overlap
         if upsampling not in ("convex", "bilinear", "fill"):
             raise ValueError(f"upsampling must be 'convex', 'bilinear' or 'fill', got {upsampling!r}")

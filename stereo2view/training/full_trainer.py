@@ -32,13 +32,12 @@ import torch
 import torch.nn.functional as F
 
 from ..disparity.model.full import FullNet
-from ..disparity.model.precision import resolve_bf16
 from ..disparity.model.semidense import candidate_range
 from .data import Batch, SceneStream, make_batch, scene_loader
 from .losses import stage1_loss, to_feature_scale
 from .scenes import SceneConfig
 from .textures import TexturePool, find_texture_root, permissive_texture_files
-from .trainer import _to, _write_row
+from .trainer import _to, _write_row, autocast_bf16
 
 log = logging.getLogger(__name__)
 
@@ -309,8 +308,7 @@ def train_full(cfg: FullTrainConfig, progress=None) -> Path:
     net.train()
     t_start = time.time()
     t_last = t_start
-    bf16 = resolve_bf16(cfg.bf16, torch.device(cfg.device))
-    log.info("autocast: %s", "bf16" if bf16 else "float32")
+    bf16 = autocast_bf16(cfg.bf16, cfg.device)
     it = iter(loader)
     try:
         while step < cfg.steps:

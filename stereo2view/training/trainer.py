@@ -50,6 +50,13 @@ class TrainConfig:
     bf16: bool | str = "auto"  # bf16 autocast of the feature net: True, False or "auto" (native only)
 
 
+def autocast_bf16(choice: bool | str, device: str) -> bool:
+    """Whether a run's autocast is bf16 (:func:`resolve_bf16` of the config's ``bf16``), logged."""
+    bf16 = resolve_bf16(choice, torch.device(device))
+    log.info("autocast: %s", "bf16" if bf16 else "float32")
+    return bf16
+
+
 def progress_fraction(step: int, wall_s: float, cfg: TrainConfig) -> float:
     """Training progress in [0, 1]: by steps, or by wall time when a time budget is set."""
     frac = step / cfg.steps
@@ -198,8 +205,7 @@ def train_semidense(cfg: TrainConfig, progress=None) -> Path:
 
     net.train()
     t_last = time.time()
-    bf16 = resolve_bf16(cfg.bf16, torch.device(cfg.device))
-    log.info("autocast: %s", "bf16" if bf16 else "float32")
+    bf16 = autocast_bf16(cfg.bf16, cfg.device)
     it = iter(loader)
     try:
         while step < cfg.steps:

@@ -18,7 +18,7 @@ import torch
 
 log = logging.getLogger(__name__)
 
-__all__ = ["cpu_has_native_bf16", "resolve_bf16"]
+__all__ = ["cpu_has_native_bf16", "inference_dtype", "resolve_bf16"]
 
 _NATIVE_FLAGS = ("avx512_bf16", "amx_bf16")
 
@@ -55,3 +55,8 @@ def resolve_bf16(value: bool | str, device: torch.device) -> bool:
     native = cpu_has_native_bf16()
     log.debug("bf16 auto on %s: %s", device, "native, on" if native else "not native, float32")
     return native
+
+
+def inference_dtype(bf16: bool) -> torch.dtype:
+    """The folded inference copies' dtype for a :func:`resolve_bf16` choice."""
+    return torch.bfloat16 if bf16 else torch.float32

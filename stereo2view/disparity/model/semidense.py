@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .features import FEATURE_NETS, fused_copy
+from .precision import inference_dtype
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -205,7 +206,7 @@ class SemiDenseNet(nn.Module):
         built here), float32 cost in row chunks."""
         if fused:
             if getattr(self, "_fast", None) is None:
-                self.freeze_for_inference(torch.bfloat16 if bf16 else torch.float32)
+                self.freeze_for_inference(inference_dtype(bf16))
             fl, fr = self._extract_fused(left), self._extract_fused(right)
         else:
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
