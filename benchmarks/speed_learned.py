@@ -13,7 +13,9 @@ Prints JSON:
   ``LearnedBackend.estimate`` (strips, clamps, masks), best of ``--repeat``;
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
-  bf16 2048^3 matmuls) and ``floor_s``: the time the FLOPs imply at that rate;
+  bf16 2048^3 matmuls), ``precision``: what the backend's nets run in here (``bf16`` where the CPU
+  computes it natively, else ``fp32``: :mod:`stereo2view.disparity.model.precision`) and
+  ``floor_s``: the time the FLOPs imply at that precision's rate;
 * ``sgbm_s``: the sgbm backend on the same pair in the same run;
 * with ``--pipeline-frames N``: ``benchmarks/speed_pipeline.py`` on an N-frame 1080p SBS clip for
   ``learned`` and ``sgbm`` (decode, disparity, synthesis of one view pair, encode; per frame);
@@ -150,6 +152,7 @@ def main() -> None:
     }
     gflop["total"] = sum(gflop.values())
     rates = {"fp32": matmul_rate(torch.float32), "bf16": matmul_rate(torch.bfloat16)}
+    precision = "bf16" if be.bf16 else "fp32"  # the nets' copies run in this (bf16="auto")
     fast_opts = dict(load_preset("fast").settings.get("options", {}))
     fast = create_backend("learned", weights=a.weights, device="cpu", **fast_opts)
     fast.estimate(pair, drange)
@@ -181,7 +184,8 @@ def main() -> None:
         },
         "gflop": {k: round(v, 2) for k, v in gflop.items()},
         "matmul_gflops": {k: round(v, 1) for k, v in rates.items()},
-        "floor_s_at_bf16_rate": round(gflop["total"] / rates["bf16"], 3),
+        "precision": precision,
+        "floor_s": round(gflop["total"] / rates[precision], 3),
         "fast": {
             "options": fast_opts,
             "backend_estimate": round(t_fast, 3),

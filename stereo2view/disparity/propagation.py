@@ -457,7 +457,7 @@ def propagate_views(
     half-resolution candidates or more: its time grows with the span). ``full_match``: before
     that, the same block matching at full resolution (5x5 px boxes) over ``match_range``, taken
     where it matches better by ``MATCH_MARGIN``: sharper depth edges and thinner structures, at
-    about 1.5 s more a 1080p frame (opt-in). ``prior``: the previous
+    about 2 s more a 1080p frame on 2 Skylake cores (opt-in). ``prior``: the previous
     frame's left- and right-referenced maps on this frame's pixels (NaN where none,
     :class:`stereo2view.temporal_prior.TemporalPrior`): last, each pixel keeps the prior's value
     unless its new one matches better by ``PRIOR_MARGIN`` bits a pixel (a hysteresis against

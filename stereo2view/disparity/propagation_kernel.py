@@ -21,7 +21,11 @@ the same running box sums over a ring of cost rows per candidate disparity.
 
 The kernels run on the calling thread and release the GIL: the two views run side by side.
 Bit counts use LLVM's ``ctpop`` (one ``popcnt`` instruction where the CPU has it; numba does not
-turn the portable bit trick into it).
+turn the portable bit trick into it). Inner loops index with unsigned integers (or slices that
+start at the shifted column): a signed index makes numba test for a negative one (Python's
+wraparound), and that test keeps LLVM from vectorising the loop. On a 2-core Skylake-SP at 1080p
+this made the choice step 6x faster (one round of 13 candidates, one view: 0.66 -> 0.11 s) and
+the half-resolution block matching 4x (101 candidates: 0.58 -> 0.14 s), same results.
 """
 
 from __future__ import annotations
@@ -51,19 +55,40 @@ def _clamp(i, n):
     return min(max(i, 0), n - 1)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _match_column(x, v, fw):
+    """Index into a padded row of the other view of the match of column ``x`` with value ``v``:
+    ``rint(x - v)`` clamped to ``[-1, w]``, plus one (the -1 padding column)."""
+    return np.int32(min(max(np.rint(np.float32(x) - v), np.float32(-1.0)), fw)) + 1
+
+
 @njit(cache=True, nogil=True)
-def _cost_row(ref, oth_padded, src, dx, delta, outside, out):
+def _cost_row(ref, oth_padded, src, dx, delta, outside, out, cols, sigs):
     """Per-pixel costs of one row into ``out`` (uint8, ``W``): ``ref`` the row's signatures,
     ``oth_padded`` the other view's row with a -1 column each side, the candidate's value at ``x``
-    ``src[clamp(x + dx)] + delta``. No data-dependent branches (the padding columns stand for
-    matches outside)."""
+    ``src[clamp(x + dx)] + delta``. ``cols``/``sigs``: int32 scratch rows (``W``). Three passes:
+    the match columns and the bit counts vectorise; only the gather between them is scalar. No
+    data-dependent branches (the padding columns stand for matches outside). Indices are unsigned
+    so that numba emits no wraparound test, which would keep LLVM from vectorising."""
     w = ref.shape[0]
+    lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)  # columns whose neighbour is inside
+    fw = np.float32(w)
+    for x in range(lo):
+        cols[np.uint64(x)] = _match_column(x, src[np.uint64(_clamp(x + dx, w))] + delta, fw)
+    shifted = src[lo + dx : hi + dx]
+    for x in range(lo, hi):
+        cols[np.uint64(x)] = _match_column(x, shifted[np.uint64(x - lo)] + delta, fw)
+    for x in range(max(lo, hi), w):
+        cols[np.uint64(x)] = _match_column(x, src[np.uint64(_clamp(x + dx, w))] + delta, fw)
     for x in range(w):
-        v = src[_clamp(x + dx, w)] + delta
-        xf = min(max(np.rint(np.float32(x) - v), np.float32(-1.0)), np.float32(w))
-        s = oth_padded[np.int64(xf) + 1]
-        c = _ctpop32(np.uint32(ref[x] ^ s))
-        out[x] = outside if s == -1 else c
+        u = np.uint64(x)
+        sigs[u] = oth_padded[np.uint64(cols[u])]
+    o8 = np.uint8(outside)
+    for x in range(w):
+        u = np.uint64(x)
+        s = sigs[u]
+        c = _ctpop32(np.uint32(ref[u] ^ s))
+        out[u] = o8 if s == -1 else np.uint8(c)
 
 
 @njit(cache=True, nogil=True)
@@ -73,17 +98,20 @@ def _column_sums(ring, y, h, r, slots, col):
     replicated columns each side. ``ring`` the candidate's cost rows, row ``i`` in slot
     ``i % slots``."""
     w = ring.shape[1]
+    c = col[r : r + w]
     if y == 0:
-        col[r : r + w] = 0
+        c[:] = 0
         for i in range(-r, r + 1):
             row = ring[_clamp(i, h) % slots]
             for x in range(w):
-                col[r + x] += row[x]
+                u = np.uint64(x)
+                c[u] += row[u]
     else:
         new = ring[min(y + r, h - 1) % slots]
         old = ring[max(y - 1 - r, 0) % slots]
         for x in range(w):
-            col[r + x] += np.int32(new[x]) - np.int32(old[x])
+            u = np.uint64(x)
+            c[u] += np.int32(new[u]) - np.int32(old[u])
     for j in range(r):
         col[j] = col[r]
         col[r + w + j] = col[r + w - 1]
@@ -95,10 +123,13 @@ def _box_row(col, window, extra, box):
     padded column sums (one vectorisable pass per box column)."""
     w = box.shape[0]
     for x in range(w):
-        box[x] = extra + col[x]
+        u = np.uint64(x)
+        box[u] = extra + col[u]
     for j in range(1, window):
+        shifted = col[j : j + w]
         for x in range(w):
-            box[x] += col[x + j]
+            u = np.uint64(x)
+            box[u] += shifted[u]
 
 
 @njit(cache=True, nogil=True)
@@ -110,11 +141,12 @@ def _take_where_lower(box, bar, src, dx, delta, out, lo, hi):
         if box[x] < bar[x]:
             bar[x] = box[x]
             out[x] = src[_clamp(x + dx, w)] + delta
+    shifted = src[lo + dx : hi + dx]
     for x in range(lo, hi):  # branch-free: vectorisable
-        take = box[x] < bar[x]
-        v = src[x + dx] + delta
-        out[x] = v if take else out[x]
-        bar[x] = min(box[x], bar[x])
+        u, i = np.uint64(x), np.uint64(x - lo)
+        b, c = box[u], bar[u]
+        out[u] = shifted[i] + delta if b < c else out[u]
+        bar[u] = min(b, c)
     for x in range(hi, w):
         if box[x] < bar[x]:
             bar[x] = box[x]
@@ -137,6 +169,7 @@ def choose_kernel(
     cols = np.zeros((n, w + 2 * r), np.int32)  # per candidate, column sums (+ r replicated a side)
     bar = np.empty(w, np.int32)
     box = np.empty(w, np.int32)
+    scratch_cols, scratch_sigs = np.empty(w, np.int32), np.empty(w, np.int32)
     best = np.empty((h, w), np.float32)
     oth_padded = np.full((h, w + 2), -1, np.int32)  # a match outside the view reads -1
     oth_padded[:, 1 : w + 1] = other
@@ -147,7 +180,17 @@ def choose_kernel(
             for k in range(n):
                 src = maps[cand_m[k], _clamp(computed + cand_dy[k], h)]
                 row = ring[k, computed % slots]
-                _cost_row(c_ref[computed], oth_padded[computed], src, cand_dx[k], cand_delta[k], outside, row)
+                _cost_row(
+                    c_ref[computed],
+                    oth_padded[computed],
+                    src,
+                    cand_dx[k],
+                    cand_delta[k],
+                    outside,
+                    row,
+                    scratch_cols,
+                    scratch_sigs,
+                )
         out = best[y]
         for k in range(n):
             col = cols[k]
@@ -157,8 +200,9 @@ def choose_kernel(
             src = maps[cand_m[k], _clamp(y + cand_dy[k], h)]
             if k == 0:
                 for x in range(w):
-                    bar[x] = max(box[x], handicap) - handicap
-                    out[x] = src[x] + delta
+                    u = np.uint64(x)
+                    bar[u] = max(box[u], handicap) - handicap
+                    out[u] = src[u] + delta
             else:
                 lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)
                 _take_where_lower(box, bar, src, dx, delta, out, lo, hi)
@@ -180,6 +224,7 @@ def block_match_kernel(ref, other, dmin, dmax, window, outside):
     best = np.empty(w, np.int32)
     box = np.empty(w, np.int32)
     arg = np.empty((h, w), np.float32)
+    o8 = np.uint8(outside)
     computed = -1
     for y in range(h):
         while computed < min(y + r, h - 1):
@@ -191,10 +236,12 @@ def block_match_kernel(ref, other, dmin, dmax, window, outside):
                 lo, hi = min(max(d, 0), w), max(min(w + d, w), 0)  # columns whose match is inside
                 out[:lo] = outside
                 out[hi:] = outside
+                oo_d = oo[lo - d : hi - d]
                 for x in range(lo, hi):
-                    s = oo[x - d]
-                    c = _ctpop32(np.uint32(rr[x] ^ s))
-                    out[x] = outside if s == -1 else c
+                    u, i = np.uint64(x), np.uint64(x - lo)
+                    s = oo_d[i]
+                    c = _ctpop32(np.uint32(rr[u] ^ s))
+                    out[u] = o8 if s == -1 else np.uint8(c)
         a = arg[y]
         for k in range(n):
             col = cols[k]
@@ -206,7 +253,8 @@ def block_match_kernel(ref, other, dmin, dmax, window, outside):
                 a[:] = d
                 continue
             for x in range(w):  # branch-free: vectorisable
-                take = box[x] < best[x]
-                a[x] = d if take else a[x]
-                best[x] = min(box[x], best[x])
+                u = np.uint64(x)
+                b, c = box[u], best[u]
+                a[u] = d if b < c else a[u]
+                best[u] = min(b, c)
     return arg
