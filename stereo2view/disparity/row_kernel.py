@@ -50,19 +50,26 @@ _OWN_COLUMN = LANCZOS_TABLE[0, 3]
 
 @njit(cache=True, nogil=True)
 def _rows(src, field, y0, y1, tab, own, out):
+    # Scalar element reads with unsigned indices: a per-pixel array view (``out[y, x]``) costs a
+    # reference count, and a signed index a wraparound test (1080p RGB: 0.24 -> 0.12 s a thread).
     h, w, c = src.shape
+    wr = np.empty(8, np.float32)
+    rows = np.empty(8, np.uint64)
     for y in range(y0, y1):
         for x in range(w):
-            iy = np.int64(np.rint((np.float32(y) + field[y, x]) * np.float32(_TAB)))
+            ux = np.uint64(x)
+            iy = np.int64(np.rint((np.float32(y) + field[np.uint64(y), ux]) * np.float32(_TAB)))
             top = (iy >> 5) - 3  # floor(position) - 3: the first of the eight rows
-            f = iy & (_TAB - 1)
-            o = out[y, x]
-            o[:] = 0
+            f = np.uint64(iy & (_TAB - 1))
             for r in range(8):
-                wr = tab[f, r] * own
-                s = src[min(max(top + r, 0), h - 1), x]
-                for ch in range(c):
-                    o[ch] += s[ch] * wr
+                wr[r] = tab[f, np.uint64(r)] * own
+                rows[r] = np.uint64(min(max(top + r, 0), h - 1))
+            for ch in range(c):
+                uc = np.uint64(ch)
+                acc = np.float32(0.0)
+                for r in range(8):  # OpenCV's order
+                    acc += src[rows[r], ux, uc] * wr[r]
+                out[np.uint64(y), ux, uc] = acc
 
 
 def lanczos_rows(src: np.ndarray, field: np.ndarray, y0: int, y1: int, out: np.ndarray) -> None:
