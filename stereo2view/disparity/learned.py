@@ -310,8 +310,9 @@ class LearnedBackend:
         self.bf16 = resolve_bf16(bf16, self.device)
         log.debug("%s on %s in %s", weights, self.device, "bfloat16" if self.bf16 else "float32")
         if self.device.type == "cpu":  # the folded channels-last copies, in bf16 where it is native
-            self.net.stage1.freeze_for_inference(inference_dtype(self.bf16))
-            self.net.completion.freeze_for_inference(inference_dtype(self.bf16))
+            dtype = inference_dtype(self.bf16)
+            self.net.stage1.freeze_for_inference(dtype)
+            self.net.completion.freeze_for_inference(dtype)
         self.max_pixels, self.overlap = max_pixels, overlap
         if upsampling not in ("convex", "bilinear", "fill"):
             raise ValueError(f"upsampling must be 'convex', 'bilinear' or 'fill', got {upsampling!r}")

@@ -56,6 +56,13 @@ def _clamp(i, n):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _inside(dx, w):
+    """``(lo, hi)``: the columns ``x`` of a ``w``-wide row whose column ``x + dx`` is inside it
+    (``lo <= hi`` always)."""
+    return min(max(-dx, 0), w), max(min(w - dx, w), 0)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _match_column(x, v, fw):
     """Index into a padded row of the other view of the match of column ``x`` with value ``v``:
     ``rint(x - v)`` clamped to ``[-1, w]``, plus one (the -1 padding column)."""
@@ -71,14 +78,14 @@ def _cost_row(ref, oth_padded, src, dx, delta, outside, out, cols, sigs):
     data-dependent branches (the padding columns stand for matches outside). Indices are unsigned
     so that numba emits no wraparound test, which would keep LLVM from vectorising."""
     w = ref.shape[0]
-    lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)  # columns whose neighbour is inside
+    lo, hi = _inside(dx, w)
     fw = np.float32(w)
     for x in range(lo):
         cols[np.uint64(x)] = _match_column(x, src[np.uint64(_clamp(x + dx, w))] + delta, fw)
     shifted = src[lo + dx : hi + dx]
     for x in range(lo, hi):
         cols[np.uint64(x)] = _match_column(x, shifted[np.uint64(x - lo)] + delta, fw)
-    for x in range(max(lo, hi), w):
+    for x in range(hi, w):
         cols[np.uint64(x)] = _match_column(x, src[np.uint64(_clamp(x + dx, w))] + delta, fw)
     for x in range(w):
         u = np.uint64(x)
@@ -204,7 +211,7 @@ def choose_kernel(
                     bar[u] = max(box[u], handicap) - handicap
                     out[u] = src[u] + delta
             else:
-                lo, hi = min(max(-dx, 0), w), max(min(w - dx, w), 0)
+                lo, hi = _inside(dx, w)
                 _take_where_lower(box, bar, src, dx, delta, out, lo, hi)
     return best
 
@@ -233,7 +240,7 @@ def block_match_kernel(ref, other, dmin, dmax, window, outside):
             for k in range(n):
                 d = dmin + k
                 out = ring[k, computed % slots]
-                lo, hi = min(max(d, 0), w), max(min(w + d, w), 0)  # columns whose match is inside
+                lo, hi = _inside(-d, w)  # columns whose match x - d is inside
                 out[:lo] = outside
                 out[hi:] = outside
                 oo_d = oo[lo - d : hi - d]
