@@ -38,7 +38,7 @@ from .disparity.vertical import RowOffset, fit_row_offset
 from .displays import resize_for_views
 from .errors import Cancelled, InputError, S2VError
 from .io.segments import segment_count
-from .io.source import SourceInfo, StereoSource
+from .io.source import PairMaker, SourceInfo, StereoSource
 from .outputs import Frame, OutputPlan, Sink, input_image_ext, output_stem, plan_outputs
 from .sinks import open_sinks, settings_hash
 from .stages import OrderedWorker, prefetch
@@ -252,16 +252,17 @@ def _pairs_from(
     end: int | None,
     total: int | None,
     stack: contextlib.ExitStack,
-) -> Iterator[StereoPair]:
-    """The source's pairs of selection positions ``[start, end)`` (``end`` ``None``: to the end;
-    a fresh source past the skipped frames: they are decoded but not converted)."""
+) -> Iterator[PairMaker]:
+    """The source's pairs of selection positions ``[start, end)``, decoded and converted when
+    called (:meth:`StereoSource.decoded`; ``end`` ``None``: to the end; a fresh source past the
+    skipped frames: they are decoded but not converted)."""
     if start == 0 and end == total:
-        return iter(source)
+        return source.decoded()
     if total is not None and start >= total:
         return iter(())
     count = None if end is None else end - start
     try:
-        return iter(stack.enter_context(cfg.input.open(skip=start, count=count)))
+        return stack.enter_context(cfg.input.open(skip=start, count=count)).decoded()
     except InputError:  # nothing left after the complete part
         return iter(())
 
@@ -468,15 +469,16 @@ class _Loop:
 
     def run(
         self,
-        pairs: Iterator[StereoPair],
+        pairs: Iterator[PairMaker],
         p: int,
         start: int,
         shown: tuple[int, int | None],
         progress: ProgressFn | None,
         stop: Event | None,
     ) -> int:
-        """Convert ``pairs`` (selection positions from ``p`` on; those before ``start`` only warm
-        the temporal filter up); returns the position after the last. ``shown``: ``(first,
+        """Convert ``pairs`` (decoded frames of selection positions from ``p`` on, made into
+        pairs here; those before ``start`` only warm the temporal filter up); returns the
+        position after the last. ``shown``: ``(first,
         count)``: progress reports ``p - first`` of ``count``.
 
         Stages overlap (:mod:`stereo2view.stages`): decoding runs ahead in a thread, the views and
@@ -499,9 +501,14 @@ class _Loop:
 
         submitted, stopped = 0, False
         # One frame ahead on each side: the disparity is the slow stage, so deeper queues only
-        # hold frames (a 1080p pair with its maps is about 100 MB).
+        # hold frames (a 1080p pair with its maps is about 100 MB). The frame ahead waits decoded,
+        # converted to float32 only when its turn comes (8-bit 1080p: 6 MB against 50 MB).
         with prefetch(pairs, 1, timed_decode) as queued, OrderedWorker(1) as writer:
-            for pair in queued:
+            for make in queued:
+                t = time.perf_counter()
+                pair = make()
+                del make  # its decoded frame
+                timed_decode(time.perf_counter() - t)
                 if stop is not None and stop.is_set():
                     # the frame being written finishes (closing its segment if it was the last);
                     # the frames queued behind it are dropped

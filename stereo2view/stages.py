@@ -63,6 +63,7 @@ def prefetch(
                 q.put(item)
                 if item is _END:
                     return
+                del item  # the consumer's now: not held while the next is made
         except BaseException as e:  # re-raised in the consumer
             q.put(_Failure(e))
 
@@ -78,6 +79,7 @@ def prefetch(
             if isinstance(item, _Failure):
                 raise item.exc
             yield item
+            del item  # not held while the next is awaited
 
     try:
         yield consume()
@@ -107,11 +109,14 @@ class OrderedWorker:
             if task is _END or self._cancel.is_set():
                 return
             fn, args = task
+            del task
             try:
                 fn(*args)
             except BaseException as e:  # re-raised in the submitting thread
                 self._error = e
                 return
+            # Not held while the next call is awaited: a frame, its pair and maps (1080p: 90 MB).
+            del fn, args
             self.completed += 1
 
     def _raise(self) -> None:

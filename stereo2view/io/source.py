@@ -15,6 +15,7 @@ source frame number (0-based, before selection) and ``time`` the presentation ti
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -28,12 +29,12 @@ import numpy as np
 from stereo2view.errors import InputError
 from stereo2view.io.frames import JPS_SUFFIX, FrameSet, find_frames, is_grey, is_image_path, read_image
 from stereo2view.io.layouts import Layout, detect_layout_source, layout_from_tags, split_packed
-from stereo2view.io.video import VideoReader, is_video_path, to_float_rgb
+from stereo2view.io.video import VideoFrame, VideoReader, is_video_path, to_float_rgb
 from stereo2view.types import StereoPair
 
 log = logging.getLogger(__name__)
 
-__all__ = ["open_stereo_source", "StereoSource", "SourceInfo", "SOURCE_KINDS"]
+__all__ = ["open_stereo_source", "StereoSource", "SourceInfo", "PairMaker", "SOURCE_KINDS"]
 
 SOURCE_KINDS = ("video", "two_videos", "frames", "pair", "packed_image")
 
@@ -108,17 +109,26 @@ class SourceInfo:
         return 0.0 if not self.fps else float(self.start / self.fps)
 
 
+PairMaker = Callable[[], StereoPair]  # a decoded frame: makes its float32 pair when called
+
+
+def _ready(pair: StereoPair) -> PairMaker:
+    return lambda: pair
+
+
 class StereoSource:
     """Iterable of :class:`StereoPair` over the selected frames; a context manager.
 
     Frames are decoded one at a time as the iteration advances (memory is flat in the frame
     count). Iterating again restarts from the first selected frame. ``close()`` releases files.
+    ``iterate``: a fresh iterator over the selected frames, each a pair or (a source that decodes
+    to integers first) a :data:`PairMaker` that converts its decoded frame (:meth:`decoded`).
     """
 
     def __init__(
         self,
         info: SourceInfo,
-        iterate: Callable[[], Iterator[StereoPair]],
+        iterate: Callable[[], Iterator[StereoPair | PairMaker]],
         closers: Sequence[Callable[[], None]] = (),
     ) -> None:
         self.info = info
@@ -126,7 +136,16 @@ class StereoSource:
         self._closers = list(closers)
 
     def __iter__(self) -> Iterator[StereoPair]:
-        return self._iterate()
+        for item in self._iterate():
+            yield item if isinstance(item, StereoPair) else item()
+
+    def decoded(self) -> Iterator[PairMaker]:
+        """The selected frames decoded but not converted yet: each item makes its pair when
+        called. A reader running ahead of its consumer holds them in this form (an 8-bit 1080p
+        SBS frame is 6 MB, its float32 pair 50 MB); a source that decodes to float32 gives its
+        pairs ready-made."""
+        for item in self._iterate():
+            yield _ready(item) if isinstance(item, StereoPair) else item
 
     def __len__(self) -> int:
         """``info.frame_count``; raises ``TypeError`` when it is unknown."""
@@ -321,12 +340,13 @@ def _open_video(
         reader.fps,
     )
 
-    def iterate() -> Iterator[StereoPair]:
+    def pair_of(fr: VideoFrame) -> StereoPair:
+        left, right = _split(fr.image, lay, swap, path)
+        return StereoPair(left, right, index=fr.index, dtype=reader.dtype, time=fr.time, repeated=fr.repeated)
+
+    def iterate() -> Iterator[PairMaker]:  # converted when called: see StereoSource.decoded
         for fr in reader.frames(start, frames, step, as_float=False):
-            left, right = _split(fr.image, lay, swap, path)
-            yield StereoPair(
-                left, right, index=fr.index, dtype=reader.dtype, time=fr.time, repeated=fr.repeated
-            )
+            yield functools.partial(pair_of, fr)
 
     return StereoSource(info, iterate, [reader.close])
 

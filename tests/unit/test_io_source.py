@@ -58,6 +58,24 @@ def test_packed_video(media):
     assert _close(pairs[1].left, ref_l) and _close(pairs[1].right, ref_r)
 
 
+def test_decoded_frames_convert_when_called(media):
+    """A video's frames wait decoded (the integer frame, no float32 pair yet) until called; the
+    pairs they make are those of plain iteration. A float source gives ready pairs."""
+    with open_stereo_source([media / "sbs.mp4"], frames=3) as src:
+        makers = list(src.decoded())
+        plain = list(src)
+    held = makers[0].args[0].image  # functools.partial over the decoded frame
+    assert held.dtype == np.uint8 and held.shape == (H, 2 * W, 3)
+    made = [m() for m in makers]
+    assert [p.index for p in made] == [0, 1, 2]
+    for a, b in zip(made, plain, strict=True):
+        assert a.left.dtype == np.float32
+        assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+    with open_stereo_source([media / "left.mp4", media / "right.mp4"], frames=2) as src:
+        two = [m() for m in src.decoded()]
+        assert [p.index for p in two] == [p.index for p in src] == [0, 1]
+
+
 def test_packed_video_explicit_layout_and_swap(media):
     with open_stereo_source([media / "sbs.mp4"], layout="sbs", swap_eyes=True, frames=1) as src:
         assert src.info.swap_eyes

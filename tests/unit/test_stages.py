@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
+import weakref
 from collections.abc import Iterator
 
 import pytest
@@ -85,3 +87,42 @@ def test_worker_exit_by_an_exception_drops_queued_calls():
         threading.Timer(0.2, gate.set).start()  # the running call ends after the exit began
         raise KeyError("stop")
     assert seen == []
+
+
+class _Frame:
+    """Stands for a decoded frame: only its lifetime matters."""
+
+
+def _freed(ref: weakref.ref, timeout: float = 2.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        gc.collect()
+        if ref() is None:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_stages_do_not_hold_an_item_once_it_is_done_with():
+    """A frame is freed once its consumer and its writer call are done with it, not held by the
+    threads while they wait for the next one (a 1080p pair and its maps: about 90 MB)."""
+    first = _Frame()
+    ref = weakref.ref(first)
+    with OrderedWorker(1) as worker:
+        worker.submit(lambda frame: None, first)
+        del first
+        assert _freed(ref)  # the writer waits for its next call
+    refs: list[weakref.ref] = []
+
+    def made() -> Iterator[_Frame]:
+        for _ in range(3):
+            frame = _Frame()
+            refs.append(weakref.ref(frame))
+            yield frame
+            del frame
+
+    with prefetch(made(), 1) as items:
+        assert next(items) is not None  # taken and dropped by the consumer
+        second = next(items)
+        assert _freed(refs[0])  # neither the reading thread nor the iterator holds the first
+        assert second is refs[1]()

@@ -36,6 +36,8 @@ from .features import ResBlock, conv_bn, fused_copy
 SCALE = 4  # input px per feature px (stage 1)
 MIN_SPREAD = 2.0  # feature px: the normalising spread of a near-flat scene
 CLAMP = 6.0  # normalised inputs are clipped to +-CLAMP (outliers of stage 1)
+UPWEIGHT_BANDS = 4  # row bands the convex weights are made in (memory: :meth:`CompletionNet._upweights`)
+REFINE_BANDS = 4  # row bands of the refinement's full-resolution input (memory: CompletionNet._refine)
 REFINE_RADIUS = 2  # input px either side of the current match the refinement compares
 
 
@@ -138,8 +140,10 @@ class _Decoder(nn.Module):
         nn.init.zeros_(self.head.bias)  # type: ignore[arg-type]
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = F.interpolate(self.reduce(x), size=skip.shape[-2:], mode="bilinear", align_corners=False)
-        x = self.fuse(torch.cat([x, skip], 1))
+        up = F.interpolate(self.reduce(x), size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        x = torch.cat([up, skip], 1)
+        del up  # freed before the fusion runs (1/2 scale, 1080p: 33 MB)
+        x = self.fuse(x)
         return x, self.head(x)
 
 
@@ -221,14 +225,16 @@ class CompletionNet(nn.Module):
         # Held outside the module tree: not in state_dict(), not copied by a later freeze.
         object.__setattr__(self, "_fast", fused_copy(self, dtype))
 
-    def _body(self, x: torch.Tensor, img: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def _body(self, stack: list[torch.Tensor], img: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The learned layers: residuals at 1/32 .. 1/2 (float32) and the 1/2-scale features (the
-        body's dtype)."""
+        body's dtype). ``stack``: a one-item list with the 1/4-scale input stack, emptied here so
+        that the stack (and its channels-last copy) is freed once the first layer has read it."""
         dt = self.head32.weight.dtype
-        if self.channels_last:  # the fused copy: its dtype, channels-last in, float32 out
-            x = x.to(dt).contiguous(memory_format=torch.channels_last)
-            img = img.to(dt).contiguous(memory_format=torch.channels_last)
-        e4 = self.enc4(x)
+
+        def layout(t: torch.Tensor) -> torch.Tensor:  # the fused copy: its dtype, channels-last in
+            return t.to(dt).contiguous(memory_format=torch.channels_last) if self.channels_last else t
+
+        e4 = self.enc4(layout(stack.pop()))
         e8 = self.enc8(e4)
         e16 = self.enc16(e8)
         e32 = self.enc32(e16)
@@ -236,7 +242,8 @@ class CompletionNet(nn.Module):
         x16, r16 = self.dec16(e32, e16)
         x8, r8 = self.dec8(x16, e8)
         x4, r4 = self.dec4(x8, e4)
-        x2, r2 = self.dec2(x4, self.img2(img))
+        del e4, e8, e16, e32, x8, x16  # not held through the 1/2-scale decoder
+        x2, r2 = self.dec2(x4, self.img2(layout(img)))  # img's channels-last copy: only for img2
         outs = tuple(
             t.to(torch.float32, memory_format=torch.contiguous_format) for t in (r32, r16, r8, r4, r2)
         )
@@ -245,8 +252,20 @@ class CompletionNet(nn.Module):
     def _upweights(self, x2: torch.Tensor) -> torch.Tensor:
         """The convex upsampling's weights from the 1/2-scale features, as float32 NCHW (the
         upsampling is twice as fast on that layout); made after the refinement, so that they and
-        its full-resolution temporaries are not held at once (1080p: 75 MB)."""
-        return self.upmask(x2).to(torch.float32, memory_format=torch.contiguous_format)
+        its full-resolution temporaries are not held at once (1080p: 75 MB). Made in bands of rows
+        (each with the rows its 3x3 window reads), each band converted into the output, so that
+        the layout change needs no second full-size copy."""
+        conv = self.upmask
+        b, _, h, w = x2.shape
+        out = torch.empty(b, conv.out_channels, h, w, dtype=torch.float32, device=x2.device)
+        halo = conv.padding[0]  # type: ignore[index]
+        step = -(-h // UPWEIGHT_BANDS)
+        for y0 in range(0, h, step):
+            y1 = min(h, y0 + step)
+            a = max(0, y0 - halo)
+            band = conv(x2[:, :, a : min(h, y1 + halo)])  # its own border rows read zeros: dropped
+            out[:, :, y0:y1] = band[:, :, y0 - a : y1 - a]
+        return out
 
     def _refine(
         self, img: torch.Tensor, other: torch.Tensor, d_half: torch.Tensor, x2: torch.Tensor
@@ -257,25 +276,40 @@ class CompletionNet(nn.Module):
         with torch.no_grad():  # inputs only: the sampling position is detached, the images are data
             d_full = F.interpolate(d_half.float(), scale_factor=2, mode="bilinear", align_corners=False) * 2
             luma = img.float().mean(1, keepdim=True), other.float().mean(1, keepdim=True)
-            err = warp_errors(*luma, d_full, REFINE_RADIUS)
-            del luma
         # PixelUnshuffle(2) + 1x1 conv == one stride-2 2x2 conv (channel c*4 + 2i + j of the
         # unshuffled input is pixel (i, j) of channel c): run it per input, in float32, so that no
-        # full-resolution concatenation or layout change is made.
+        # full-resolution concatenation or layout change is made; in bands of rows (an even
+        # number each: the 2x2 windows do not cross them), so that the warp errors and the
+        # convolution's own copies of its full-resolution input exist a band at a time.
         block: nn.Sequential = self.ref_feat[1]  # type: ignore[assignment]  # conv, bn, act
         conv: nn.Conv2d = block[0]  # type: ignore[assignment]
         wgt = conv.weight.float().view(conv.out_channels, -1, 2, 2)
-        n_err = err.shape[1]
-        y = F.conv2d(err, wgt[:, :n_err], stride=2)
-        del err, d_full  # full resolution: gone before the next full-resolution read
-        y += F.conv2d(img.float(), wgt[:, n_err:], stride=2)
+        n_err = 2 * REFINE_RADIUS + 1
+        h = d_full.shape[-2]
+        step = 2 * -(-h // (2 * REFINE_BANDS))
+        bands = []
+        for y0 in range(0, h, step):
+            rows = slice(y0, min(h, y0 + step))
+            with torch.no_grad():
+                ref, oth, d = luma[0][..., rows, :], luma[1][..., rows, :], d_full[..., rows, :]
+                err = warp_errors(ref, oth, d, REFINE_RADIUS)
+            band = F.conv2d(err, wgt[:, :n_err], stride=2)
+            del err, ref, oth, d  # views of the full-resolution maps: freed with them below
+            band += F.conv2d(img[..., rows, :].float(), wgt[:, n_err:], stride=2)
+            bands.append(band)
+        del luma, d_full
+        y = torch.cat(bands, 2) if len(bands) > 1 else bands[0]
+        del bands
         if conv.bias is not None:  # the fused copy: batch norm folded into the conv
             y += conv.bias.float().view(1, -1, 1, 1)
         y = y.to(dt)
         if self.channels_last:
             y = y.contiguous(memory_format=torch.channels_last)
         x = torch.cat([block[1:](y), x2.to(dt)], 1)
-        return self.ref_head(self.ref_net(x)).float()
+        del y
+        for layer in self.ref_net:  # each layer's input freed once it has run (1080p: 33-67 MB)
+            x = layer(x)
+        return self.ref_head(x).float()
 
     def forward(
         self, inp: CompletionInputs, with_scales: bool = False, fused: bool = False
@@ -309,7 +343,9 @@ class CompletionNet(nn.Module):
             1,
         )  # (B, feat_dim + 8, h, w)
         body = self._fast if fused else self
-        r32, r16, r8, r4, r2, x2 = body._body(x, img)
+        stack = [x]
+        del x  # the body frees it after its first layer
+        r32, r16, r8, r4, r2, x2 = body._body(stack, img)
         base2 = _up2(base4)
         out2 = base2 + r2  # (B, 1, 2h, 2w), normalised
         if self.refine and self.use_refine and self.upsampling != "fill":
