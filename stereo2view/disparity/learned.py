@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import astuple
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +64,11 @@ FINAL_MEDIAN = 5
 # on the dev scenes 3 lowered bad-2 on the four Middlebury sets (M2006 8.25 -> 7.92 %), left
 # KITTI as it was and raised the views a little; wider windows round off thin structures.
 EDGE_MEDIAN = 3
+
+
+def _maps_of(prior: TemporalPrior) -> tuple[np.ndarray, np.ndarray]:
+    """The prior's ``(left, right)`` maps as they are (``dataclasses.astuple`` would copy them)."""
+    return prior.left, prior.right
 
 
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
@@ -383,7 +387,10 @@ class LearnedBackend:
             lo, hi = support_range(values, kmin, kmax, margin=1, quantum=1)
             search = (max(drange.dmin, SCALE * lo), min(drange.dmax, SCALE * hi))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
-            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused)
+            out = self.net.complete(
+                lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, consume=True
+            )
+            del lt, rt, fl, fr  # consumed (mirrored in place)
         d_l = out.left.full.float()[0, :h, :w]
         # Mirrored back; the padding then sits on the right again, so the real columns come first.
         d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
@@ -429,7 +436,7 @@ class LearnedBackend:
                 margins=margins,
                 seeds=seeds,
                 match_range=None if search is None else (float(search[0]), float(search[1])),
-                prior=None if prior is None else astuple(prior.rows(y0, y1)),
+                prior=None if prior is None else _maps_of(prior.rows(y0, y1)),
                 full_match=self.full_block_matching and search is not None,
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))

@@ -63,7 +63,10 @@ class SgbmCompletedBackend(LearnedBackend):
         reg_r = Regression(at_features(sg.right / 4, 0.0), at_features(sg.confidence_right, 0.0))
         masks = (at_features(sg.valid, False), at_features(sg.valid_right, False))
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
-            out = self.net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, masks=masks)
+            out = self.net.complete(
+                lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, masks=masks, consume=True
+            )
+            del lt, rt, fl, fr  # consumed (mirrored in place)
         d_l = out.left.full.float()[0, :h, :w]
         d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
         if self.keep_checked:  # sgbm's checked full-resolution values stand

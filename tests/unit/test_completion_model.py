@@ -300,3 +300,43 @@ def test_refinement_fused_copy_and_its_strided_conv_match_the_modules():
         ref = net(inp).full
         fast = net(inp, fused=True).full
     assert (fast - ref).abs().mean() < 0.05 * ref.abs().mean()
+
+
+@pytest.mark.parametrize("h", [16, 17])  # 1/4-scale rows: bands of unequal height too
+def test_inference_in_bands_equals_the_whole_frame(monkeypatch, h):
+    """The convex weights and the refinement's full-resolution input, made in bands of rows to
+    save memory, are those of one pass over the whole frame."""
+    from stereo2view.disparity.model import completion
+
+    torch.manual_seed(0)
+    net = CompletionNet(refine=8).eval()
+    with torch.no_grad():
+        _perturb(net, batch_norm=True)
+        net.freeze_for_inference()
+        inp = _with_other(_inputs(b=1, h=h, seed=3))
+        outs = []
+        for bands in (1, 3):
+            monkeypatch.setattr(completion, "UPWEIGHT_BANDS", bands)
+            monkeypatch.setattr(completion, "REFINE_BANDS", bands)
+            outs.append([net(inp).full, net(inp, fused=True).full])
+    for whole, banded in zip(*outs, strict=True):
+        torch.testing.assert_close(banded, whole, rtol=1e-4, atol=1e-4)  # float32 rounding
+
+
+def test_consumed_inputs_are_mirrored_in_place_with_the_same_maps():
+    torch.manual_seed(0)
+    net = FullNet().eval()
+    with torch.no_grad():
+        _perturb(net.completion)
+    left, right = torch.rand(1, 3, 64, 96), torch.rand(1, 3, 64, 96)
+    with torch.inference_mode():
+        fl, fr = net.stage1.extract(torch.cat([left, right])).chunk(2)
+        reg = net.stage1.regress_features(fl, fr, -4, 4)
+        copied = net.complete(left, right, fl, fr, *reg, with_scales=False)
+        lt, rt, fr2 = left.clone(), right.clone(), fr.clone()
+        consumed = net.complete(lt, rt, fl, fr2, *reg, with_scales=False, consume=True)
+    for a, b in ((copied.left, consumed.left), (copied.right_mirrored, consumed.right_mirrored)):
+        torch.testing.assert_close(b.full, a.full, rtol=0, atol=0)
+    assert (
+        torch.equal(lt, left.flip(-1)) and torch.equal(rt, right.flip(-1)) and torch.equal(fr2, fr.flip(-1))
+    )

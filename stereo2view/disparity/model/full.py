@@ -18,6 +18,16 @@ from .completion import CompletionInputs, CompletionNet, CompletionOutputs
 from .semidense import Regression, SemiDenseNet, cost_volumes, regress
 
 LR_TOL_FEAT = 0.375  # left-right tolerance for the semi-dense mask, feature px (1.5 input px)
+_MIRROR_ROWS = 64  # rows a band when a tensor is mirrored in place
+
+
+def mirror_(t: torch.Tensor) -> torch.Tensor:
+    """``t`` (``(..., H, W)``) mirrored along its last axis in place, a band of rows at a time
+    (no full-size copy); returns ``t``."""
+    for y0 in range(0, t.shape[-2], _MIRROR_ROWS):
+        band = t[..., y0 : y0 + _MIRROR_ROWS, :]
+        band.copy_(band.flip(-1))
+    return t
 
 
 def semi_dense_masks(
@@ -79,24 +89,30 @@ class FullNet(nn.Module):
         with_scales: bool,
         fused: bool = False,
         masks: tuple[torch.Tensor, torch.Tensor] | None = None,
+        consume: bool = False,
     ) -> FullOutputs:
         """Completion of both views from stage-1 features and regressions (feature scale);
         ``fused`` runs the completion's bf16 inference copy. ``masks``: semi-dense masks of another
-        source (e.g. sgbm's left-right check) instead of stage 1's ``r > tau`` and check."""
+        source (e.g. sgbm's left-right check) instead of stage 1's ``r > tau`` and check.
+        ``consume`` (inference only): ``left``, ``right`` and ``fr`` are mirrored in place for
+        the right view's pass instead of copied (1080p: 67 MB less); the caller must not use
+        them afterwards."""
         ml, mr = masks if masks is not None else semi_dense_masks(reg_l, reg_r, self.tau)
         b = left.shape[0]
-        # The right view as the mirrored left-referenced problem (same sign).
-        views = (
-            (reg_l.disp, ml, reg_l.reliability, fl, left, right),
-            (
-                reg_r.disp.flip(-1),
-                mr.flip(-1),
-                reg_r.reliability.flip(-1),
-                fr.flip(-1),
-                right.flip(-1),
-                left.flip(-1),
-            ),
-        )
+        training = with_scales or torch.is_grad_enabled()
+        in_place = consume and not training
+        # The right view as the mirrored left-referenced problem (same sign); in place, made only
+        # once the left view's pass no longer reads the tensors.
+
+        def mirrored() -> tuple[torch.Tensor, ...]:
+            big = (
+                (mirror_(fr), mirror_(right), mirror_(left))
+                if in_place
+                else (fr.flip(-1), right.flip(-1), left.flip(-1))
+            )
+            return (reg_r.disp.flip(-1), mr.flip(-1), reg_r.reliability.flip(-1), *big)
+
+        view_l = (reg_l.disp, ml, reg_l.reliability, fl, left, right)
 
         def inputs(*parts: tuple[torch.Tensor, ...]) -> CompletionInputs:
             d, m, r, f, img, other = (torch.cat(x) if len(x) > 1 else x[0] for x in zip(*parts, strict=True))
@@ -104,12 +120,14 @@ class FullNet(nn.Module):
                 d_init=d.detach(), mask=m, reliability=r.detach(), features=f.detach(), image=img, other=other
             )
 
-        if with_scales or torch.is_grad_enabled():  # training: both views in one batch
-            out = self.completion(inputs(*views), with_scales=with_scales, fused=fused)
+        if training:  # both views in one batch
+            out = self.completion(inputs(view_l, mirrored()), with_scales=with_scales, fused=fused)
             split = CompletionOutputs(out.full[:b], [s[:b] for s in out.scales])
             split_r = CompletionOutputs(out.full[b:], [s[b:] for s in out.scales])
         else:  # inference: one view at a time, half the activation memory (1080p: -0.4 GB), same time
-            split, split_r = (self.completion(inputs(v), with_scales=False, fused=fused) for v in views)
+            split = self.completion(inputs(view_l), with_scales=False, fused=fused)
+            del view_l
+            split_r = self.completion(inputs(mirrored()), with_scales=False, fused=fused)
         return FullOutputs(reg_l, reg_r, ml, mr, split, split_r)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, kmin: int, kmax: int) -> FullOutputs:
