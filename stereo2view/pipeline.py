@@ -478,8 +478,8 @@ class _Loop:
     ) -> int:
         """Convert ``pairs`` (decoded frames of selection positions from ``p`` on, made into
         pairs here; those before ``start`` only warm the temporal filter up); returns the
-        position after the last. ``shown``: ``(first,
-        count)``: progress reports ``p - first`` of ``count``.
+        position after the last. ``shown``: ``(first, count)``: progress reports ``p - first``
+        of ``count``.
 
         Stages overlap (:mod:`stereo2view.stages`): decoding runs ahead in a thread, the views and
         the sinks behind in another, disparity and the temporal filter (in frame order) here;
@@ -502,7 +502,7 @@ class _Loop:
         submitted, stopped = 0, False
         # One frame ahead on each side: the disparity is the slow stage, so deeper queues only
         # hold frames (a 1080p pair with its maps is about 100 MB). The frame ahead waits decoded,
-        # converted to float32 only when its turn comes (8-bit 1080p: 6 MB against 50 MB).
+        # converted to float32 only when its turn comes (8-bit 1080p: 12 MB against 50 MB).
         with prefetch(pairs, 1, timed_decode) as queued, OrderedWorker(1) as writer:
             for make in queued:
                 t = time.perf_counter()

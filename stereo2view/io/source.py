@@ -142,7 +142,7 @@ class StereoSource:
     def decoded(self) -> Iterator[PairMaker]:
         """The selected frames decoded but not converted yet: each item makes its pair when
         called. A reader running ahead of its consumer holds them in this form (an 8-bit 1080p
-        SBS frame is 6 MB, its float32 pair 50 MB); a source that decodes to float32 gives its
+        SBS frame is 12 MB, its float32 pair 50 MB); a source that decodes to float32 gives its
         pairs ready-made."""
         for item in self._iterate():
             yield _ready(item) if isinstance(item, StereoPair) else item

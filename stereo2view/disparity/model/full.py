@@ -126,7 +126,6 @@ class FullNet(nn.Module):
             split_r = CompletionOutputs(out.full[b:], [s[b:] for s in out.scales])
         else:  # inference: one view at a time, half the activation memory (1080p: -0.4 GB), same time
             split = self.completion(inputs(view_l), with_scales=False, fused=fused)
-            del view_l
             split_r = self.completion(inputs(mirrored()), with_scales=False, fused=fused)
         return FullOutputs(reg_l, reg_r, ml, mr, split, split_r)
 
