@@ -258,7 +258,7 @@ class CompletionNet(nn.Module):
         conv = self.upmask
         b, _, h, w = x2.shape
         out = torch.empty(b, conv.out_channels, h, w, dtype=torch.float32, device=x2.device)
-        halo = conv.padding[0]  # type: ignore[index]
+        halo = conv.kernel_size[0] // 2  # rows a window reads beyond its own (padding 1: "same")
         step = -(-h // UPWEIGHT_BANDS)
         for y0 in range(0, h, step):
             y1 = min(h, y0 + step)
