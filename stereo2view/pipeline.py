@@ -500,6 +500,7 @@ class _Loop:
             self.seconds["decode"] += s
 
         submitted, stopped = 0, False
+        converted_s = 0.0  # the frames' float conversion, here: added to "decode" at the end
         # One frame ahead on each side: the disparity is the slow stage, so deeper queues only
         # hold frames (a 1080p pair with its maps is about 100 MB). The frame ahead waits decoded,
         # converted to float32 only when its turn comes (8-bit 1080p: 12 MB against 50 MB).
@@ -508,7 +509,7 @@ class _Loop:
                 t = time.perf_counter()
                 pair = make()
                 del make  # its decoded frame
-                timed_decode(time.perf_counter() - t)
+                converted_s += time.perf_counter() - t
                 if stop is not None and stop.is_set():
                     # the frame being written finishes (closing its segment if it was the last);
                     # the frames queued behind it are dropped
@@ -524,6 +525,7 @@ class _Loop:
                     self.repeated += pair.repeated and disp is not None  # written, not kept
                     report(start + writer.completed)
                 p += 1
+        self.seconds["decode"] += converted_s
         if stopped:  # counted once the writer has stopped: the frames really written
             raise Cancelled(
                 f"interrupted after {plural(start - first + writer.completed, 'frame')}; "

@@ -57,6 +57,11 @@ class TemporalPrior:
     def shape(self) -> tuple[int, int]:
         return (int(self.left.shape[0]), int(self.left.shape[1]))
 
+    @property
+    def maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(left, right)`` as they are (``dataclasses.astuple`` would deep-copy them)."""
+        return self.left, self.right
+
     def rows(self, y0: int, y1: int) -> TemporalPrior:
         """The rows ``[y0, y1)`` (a strip of the frame)."""
         return TemporalPrior(self.left[y0:y1], self.right[y0:y1])

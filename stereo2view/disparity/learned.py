@@ -66,11 +66,6 @@ FINAL_MEDIAN = 5
 EDGE_MEDIAN = 3
 
 
-def _maps_of(prior: TemporalPrior) -> tuple[np.ndarray, np.ndarray]:
-    """The prior's ``(left, right)`` maps as they are (``dataclasses.astuple`` would copy them)."""
-    return prior.left, prior.right
-
-
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
     """``(H, W, 3)`` float32 -> ``(1, 3, Hp, Wp)`` clipped to [0, 1] (NaN as 0, as sgbm reads it),
     padded right/bottom by replication."""
@@ -436,7 +431,7 @@ class LearnedBackend:
                 margins=margins,
                 seeds=seeds,
                 match_range=None if search is None else (float(search[0]), float(search[1])),
-                prior=None if prior is None else _maps_of(prior.rows(y0, y1)),
+                prior=None if prior is None else prior.rows(y0, y1).maps,
                 full_match=self.full_block_matching and search is not None,
             )
             run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))

@@ -136,8 +136,8 @@ class StereoSource:
         self._closers = list(closers)
 
     def __iter__(self) -> Iterator[StereoPair]:
-        for item in self._iterate():
-            yield item if isinstance(item, StereoPair) else item()
+        for make in self.decoded():
+            yield make()
 
     def decoded(self) -> Iterator[PairMaker]:
         """The selected frames decoded but not converted yet: each item makes its pair when

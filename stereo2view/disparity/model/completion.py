@@ -126,6 +126,13 @@ class CompletionOutputs:
     scales: list[torch.Tensor]
 
 
+def _row_bands(h: int, count: int, multiple: int = 1) -> list[tuple[int, int]]:
+    """``[y0, y1)`` bands covering ``h`` rows, at most ``count``, each starting at a multiple of
+    ``multiple``."""
+    step = multiple * -(-h // (multiple * count))
+    return [(y0, min(h, y0 + step)) for y0 in range(0, h, step)]
+
+
 def _up2(x: torch.Tensor) -> torch.Tensor:
     return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
 
@@ -259,9 +266,7 @@ class CompletionNet(nn.Module):
         b, _, h, w = x2.shape
         out = torch.empty(b, conv.out_channels, h, w, dtype=torch.float32, device=x2.device)
         halo = conv.kernel_size[0] // 2  # rows a window reads beyond its own (padding 1: "same")
-        step = -(-h // UPWEIGHT_BANDS)
-        for y0 in range(0, h, step):
-            y1 = min(h, y0 + step)
+        for y0, y1 in _row_bands(h, UPWEIGHT_BANDS):
             a = max(0, y0 - halo)
             band = conv(x2[:, :, a : min(h, y1 + halo)])  # its own border rows read zeros: dropped
             out[:, :, y0:y1] = band[:, :, y0 - a : y1 - a]
@@ -285,21 +290,17 @@ class CompletionNet(nn.Module):
         conv: nn.Conv2d = block[0]  # type: ignore[assignment]
         wgt = conv.weight.float().view(conv.out_channels, -1, 2, 2)
         n_err = 2 * REFINE_RADIUS + 1
-        h = d_full.shape[-2]
-        step = 2 * -(-h // (2 * REFINE_BANDS))
-        bands = []
-        for y0 in range(0, h, step):
-            rows = slice(y0, min(h, y0 + step))
+        b, _, h, w = d_full.shape
+        y = torch.empty(b, conv.out_channels, h // 2, w // 2, dtype=torch.float32, device=d_full.device)
+        for y0, y1 in _row_bands(h, REFINE_BANDS, multiple=2):
             with torch.no_grad():
-                ref, oth, d = luma[0][..., rows, :], luma[1][..., rows, :], d_full[..., rows, :]
+                ref, oth, d = luma[0][..., y0:y1, :], luma[1][..., y0:y1, :], d_full[..., y0:y1, :]
                 err = warp_errors(ref, oth, d, REFINE_RADIUS)
             band = F.conv2d(err, wgt[:, :n_err], stride=2)
             del err, ref, oth, d  # views of the full-resolution maps: freed with them below
-            band += F.conv2d(img[..., rows, :].float(), wgt[:, n_err:], stride=2)
-            bands.append(band)
-        del luma, d_full
-        y = torch.cat(bands, 2) if len(bands) > 1 else bands[0]
-        del bands
+            band += F.conv2d(img[..., y0:y1, :].float(), wgt[:, n_err:], stride=2)
+            y[:, :, y0 // 2 : y1 // 2] = band
+        del luma, d_full, band
         if conv.bias is not None:  # the fused copy: batch norm folded into the conv
             y += conv.bias.float().view(1, -1, 1, 1)
         y = y.to(dt)
