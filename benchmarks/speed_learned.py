@@ -3,14 +3,23 @@
     python benchmarks/speed_learned.py --size 1920x1080 --range -100 100 --repeat 3 \
         [--weights learned_v1] [--pipeline-frames 30] [--json out.json]
 
+The pair (``--pair``): ``clip`` (default), the first frame of ``speed_pipeline.py``'s 1080p clip
+(scikit-image's motorcycle, upscaled 3x, right view moved 80 px), uncompressed; or ``synthetic``
+(:func:`stereo2view.synthetic.synthetic_pair`). The post-processing's time depends on the maps:
+the edge median works only where a map steps (28 % of the clip frame's pixels, 5 % of the
+synthetic pair's), so the stages are timed as they run inside the backend on this pair.
+
 Prints JSON:
-* ``stages_s``: features (both views), correlation + regression (both reference views), completion
-  with its convex upsampling (both views, one batch), the local-cost refinement (the difference
-  with it switched off), the census propagation (with the stage-1 seeds; also with its numpy
-  reference choice step, same output, as the baseline of the compiled one), the occlusion fill
-  with the final median, the colour-guided median at depth edges, the sub-pixel polish (parabola
-  fit and range-bilateral smoothing, :mod:`stereo2view.disparity.subpixel`), and the whole
-  ``LearnedBackend.estimate`` (strips, clamps, masks), best of ``--repeat``;
+* ``stages_s``: ``LearnedBackend.stage_seconds`` of its fastest ``estimate`` (rows fitted once, as
+  the pipeline runs it): features (both views), correlation + regression (both reference views,
+  with the narrowed second pass), completion with refinement and convex upsampling (both views),
+  stage 1's maps at input size, the census propagation (stage-1 seeds, block matching), the
+  occlusion fill, the final median, the colour-guided median at depth edges, the sub-pixel polish
+  (:mod:`stereo2view.disparity.subpixel`), the confidence, and ``total``; best of ``--repeat``;
+* ``isolated_s``: parts timed alone on the same pair: the completion without and with the
+  local-cost refinement (its cost is the difference), and the propagation on the network's maps
+  with the compiled choice step and with its numpy reference (same output: the baseline of the
+  compiled one);
 * ``gflop``: model GFLOPs per frame (torch's FLOP counter: convolutions and matmuls; the
   correlation counted as its matmuls), ``matmul_gflops``: this machine's measured rate (fp32 and
   bf16 2048^3 matmuls), ``precision``: what the backend's nets run in here (``bf16`` where the CPU
@@ -43,9 +52,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from stereo2view.config import load_preset
 from stereo2view.disparity.base import create_backend
-from stereo2view.disparity.edge_median import edge_weighted_median_views
 from stereo2view.disparity.learned import _to_tensor
-from stereo2view.disparity.lr_maps import fill_inconsistent, median_torch
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import channel_mean, propagate_views
 from stereo2view.disparity.vertical import fit_row_offset
@@ -76,6 +83,7 @@ def main() -> None:
     ap.add_argument("--size", default="1920x1080")
     ap.add_argument("--range", type=float, nargs=2, default=(-100, 100))
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--pair", choices=("clip", "synthetic"), default="clip")
     ap.add_argument("--weights", default="learned_v1")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--pipeline-frames", type=int, default=0)
@@ -92,7 +100,12 @@ def main() -> None:
         torch.set_num_threads(a.threads)
     w, h = map(int, a.size.lower().split("x"))
     drange = DisparityRange(*a.range)
-    pair, _ = synthetic_pair(w, h, drange)
+    if a.pair == "clip":
+        from speed_pipeline import clip_frame  # this folder's pipeline benchmark: the same frame
+
+        pair = clip_frame(w, h)
+    else:
+        pair, _ = synthetic_pair(w, h, drange)
     be = create_backend("learned", weights=a.weights, device="cpu")
     net = be.net
     s1 = net.stage1
@@ -100,11 +113,8 @@ def main() -> None:
     lt, rt = _to_tensor(pair.left, net.divisor), _to_tensor(pair.right, net.divisor)
     kmin, kmax = candidate_range(drange.dmin, drange.dmax)
     with torch.inference_mode():
-        t_feat = _best(lambda: (s1._extract_fused(lt), s1._extract_fused(rt)), a.repeat)
         fl, fr = s1._extract_fused(lt).float(), s1._extract_fused(rt).float()
-        vw = math.ceil(w / 4)
-        t_corr = _best(lambda: s1.regress_features(fl, fr, kmin, kmax, vw), a.repeat)
-        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, vw)
+        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, math.ceil(w / 4))
 
         def complete():
             return net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=True)
@@ -114,18 +124,8 @@ def main() -> None:
         t_comp_only = _best(complete, a.repeat)
         net.completion.use_refine = True
         c = complete()
-        d_l, d_r = c.left.full[0], c.right_mirrored.full[0].flip(-1)
-        t_fill = _best(
-            lambda: [
-                median_torch(m, be.final_median) for m in fill_inconsistent(d_l, d_r, be.lr_tol, *be.speckles)
-            ],
-            a.repeat,
-        )
-        f_l, f_r = (m.numpy() for m in fill_inconsistent(d_l[:h, :w], d_r[:h, :w], be.lr_tol, *be.speckles))
-        t_edge = _best(lambda: edge_weighted_median_views(f_l, f_r, pair.left, pair.right), a.repeat)
+        n_l, n_r = c.left.full[0, :h, :w].numpy(), c.right_mirrored.full[0].flip(-1)[:h, :w].numpy()
         g_l, g_r = channel_mean(pair.left), channel_mean(pair.right)  # the backend's greys
-        t_polish = _best(lambda: be._polish(f_l, f_r, g_l, g_r), a.repeat)
-        n_l, n_r = d_l[:h, :w].numpy(), d_r[:h, :w].numpy()
         seeds = tuple(upsample_to_input(r, h, w)[0][0].float().numpy() for r in (reg_l, reg_r))
         propagate_views(g_l, g_r, n_l, n_r, *be.propagation, seeds=seeds)  # compiles (cached after)
         t_prop = _best(lambda: propagate_views(g_l, g_r, n_l, n_r, *be.propagation, seeds=seeds), a.repeat)
@@ -137,11 +137,19 @@ def main() -> None:
             s1.extract(lt)
         with FlopCounterMode(display=False) as fc_comp:
             complete()
-    t_all = _best(lambda: be.estimate(pair, drange), a.repeat)  # fits the pair's rows each call
-    t_fit = _best(lambda: fit_row_offset([pair]), a.repeat)
+
+    def fastest_stages() -> dict[str, float]:
+        best: dict[str, float] = {}
+        for _ in range(a.repeat):
+            be.estimate(pair, drange)
+            if not best or be.stage_seconds["total"] < best["total"]:
+                best = be.stage_seconds
+        return best
+
+    stages_fitting = fastest_stages()  # fits the pair's rows each call
     rows = fit_row_offset([pair])
     be.fix_row_offset(rows)  # as the pipeline runs it: fitted once per run
-    t_all_fixed = _best(lambda: be.estimate(pair, drange), a.repeat)
+    stages = fastest_stages()
     d = kmax - kmin + 1
     hq, wq = fl.shape[-2:]
     corr_flop = 2 * 2 * hq * wq * fl.shape[1] * d  # both reference views, one dot product per candidate
@@ -168,20 +176,17 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "system_malloc": a.system_malloc,
         "weights": be.version,
-        "stages_s": {
-            "features_both_views": round(t_feat, 3),
-            "correlation_regression_both": round(t_corr, 3),
-            "completion_both": round(t_comp_only, 3),
-            "refinement_both": round(t_comp - t_comp_only, 3) if net.completion.refine else 0.0,
-            "propagation_both": round(t_prop, 3),
-            "propagation_both_numpy_reference": round(t_prop_np, 3),
-            "occlusion_fill_and_median_both": round(t_fill, 3),
-            "edge_median_both": round(t_edge, 3),
-            "subpixel_polish_both": round(t_polish, 3),
-            "backend_estimate": round(t_all, 3),
-            "row_fit": round(t_fit, 3),
-            "backend_estimate_rows_fitted_once": round(t_all_fixed, 3),
+        "stages_s": {k: round(v, 3) for k, v in stages.items()},
+        "isolated_s": {
+            "completion_without_refinement": round(t_comp_only, 3),
+            "completion_with_refinement": round(t_comp, 3),
+            "refinement": round(t_comp - t_comp_only, 3) if net.completion.refine else 0.0,
+            "propagation_on_network_maps": round(t_prop, 3),
+            "propagation_numpy_reference": round(t_prop_np, 3),
         },
+        "backend_estimate": round(stages_fitting["total"], 3),
+        "row_fit": round(stages_fitting["row_fit"], 3),
+        "backend_estimate_rows_fitted_once": round(stages["total"], 3),
         "gflop": {k: round(v, 2) for k, v in gflop.items()},
         "matmul_gflops": {k: round(v, 1) for k, v in rates.items()},
         "precision": precision,

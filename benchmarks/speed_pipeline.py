@@ -24,24 +24,47 @@ import numpy as np
 STEADY_AFTER = 4  # frames: the steady per-frame time is measured after these
 
 
-def make_clip(path: Path, n: int) -> Path:
+def _clip_views() -> tuple[np.ndarray, np.ndarray]:
+    """The clip's uint8 source views: scikit-image's motorcycle upscaled 3x, the right view moved
+    80 px (``d - 80``: its range fits -100..100)."""
     from skimage import data
 
-    from stereo2view.samples import _shift_right, write_sbs_video
+    from stereo2view.samples import _shift_right
 
-    if path.exists():
-        return path
     left, right, _ = data.stereo_motorcycle()
     left = cv2.resize(left, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
     right = _shift_right(cv2.resize(right, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC), 80)
-    x0 = np.linspace(80, left.shape[1] - 1920, n).astype(int)
+    return left, right
+
+
+def _crops(n: int, width: int, left_width: int) -> np.ndarray:
+    return np.linspace(80, left_width - width, n).astype(int)
+
+
+def make_clip(path: Path, n: int) -> Path:
+    from stereo2view.samples import write_sbs_video
+
+    if path.exists():
+        return path
+    left, right = _clip_views()
     y0 = (left.shape[0] - 1080) // 2
     frames = (
         np.concatenate([left[y0 : y0 + 1080, x : x + 1920], right[y0 : y0 + 1080, x : x + 1920]], 1)
-        for x in x0
+        for x in _crops(n, 1920, left.shape[1])
     )
     write_sbs_video(path, frames, crf=18)
     return path
+
+
+def clip_frame(width: int = 1920, height: int = 1080):  # -> StereoPair (imported late, as above)
+    """The clip's first frame as a float32 pair, before the video encoding (``width x height``
+    crops of the same views; 1920x1080 is the clip's own frame)."""
+    from stereo2view.types import StereoPair
+
+    left, right = _clip_views()
+    x, y0 = int(_crops(2, width, left.shape[1])[0]), (left.shape[0] - height) // 2
+    views = (v[y0 : y0 + height, x : x + width].astype(np.float32) / np.float32(255) for v in (left, right))
+    return StereoPair(*(np.ascontiguousarray(v) for v in views))
 
 
 def main() -> None:

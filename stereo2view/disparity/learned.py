@@ -28,12 +28,14 @@ from ..temporal_prior import TemporalPrior
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .borders import flat_margin
+from .clock import StageClock
 from .edge_median import edge_weighted_median_views
 from .lr_maps import confidence_from_lr_torch, fill_inconsistent, median_torch
 from .model.full import semi_dense_masks
 from .model.precision import inference_dtype, resolve_bf16
 from .model.semidense import (
     SCALE,
+    Regression,
     SemiDenseNet,
     candidate_range,
     lr_consistent,
@@ -280,6 +282,7 @@ class LearnedBackend:
         align_rows: bool = True,
     ) -> None:
         self.rows = RowAlignment(align_rows)
+        self.clock = StageClock()  # the last estimate's seconds per stage (``stage_seconds``)
         work_scale_for(64, 64, work_scale, work_pixels)  # checks both
         self.work_scale, self.work_pixels = float(work_scale), int(work_pixels)
         self.narrow_range, self.block_matching = narrow_range, block_matching
@@ -364,10 +367,41 @@ class LearnedBackend:
     def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
         """One strip: ``(h, W, 3)`` images -> input-scale ``(h, W)`` tensors of both views."""
         h, w = left.shape[:2]
-        kmin, kmax = candidate_range(drange.dmin, drange.dmax)
-        s1 = self.net.stage1
         fused = self.fused
-        lt, rt, fl, fr = self._encode(left, right)
+        clock = self.clock
+        with clock.stage("features"):
+            lt, rt, fl, fr = self._encode(left, right)
+        with clock.stage("correlation"):
+            reg_l, reg_r, search = self._correlate(fl, fr, w, drange)
+        with (
+            clock.stage("completion"),
+            torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused),
+        ):
+            out = self.net.complete(
+                lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, consume=True
+            )
+            del lt, rt, fl, fr  # consumed (mirrored in place)
+        with clock.stage("stage1_maps"):
+            d_l = out.left.full.float()[0, :h, :w]
+            # Mirrored back; the padding then sits on the right again, so the real columns come first.
+            d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
+            up = {}
+            for name, reg, m in (("left", reg_l, out.mask_left), ("right", reg_r, out.mask_right)):
+                d, r = upsample_to_input(reg, h, w)
+                up[f"r_{name}"] = r[0]
+                up[f"seed_{name}"] = d[0].float()  # stage 1's own map: a propagation candidate
+                m_up = F.interpolate(m[:, None].float(), scale_factor=4, mode="nearest")[0, 0, :h, :w]
+                up[f"valid_{name}"] = m_up > 0.5
+        up["search"] = torch.tensor(search)
+        return {"d_left": d_l, "d_right": d_r, **up}
+
+    def _correlate(
+        self, fl: torch.Tensor, fr: torch.Tensor, w: int, drange: DisparityRange
+    ) -> tuple[Regression, Regression, tuple[float, float]]:
+        """Both views' stage-1 regressions over ``drange`` (narrowed to the scene's support,
+        ``narrow_range``) and the input-px range the block-matching seeds search."""
+        s1 = self.net.stage1
+        kmin, kmax = candidate_range(drange.dmin, drange.dmax)
         reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
         search = (drange.dmin, drange.dmax)  # input px: what the block-matching seeds search
         if self.narrow_range:  # a second pass over the candidates the scene uses
@@ -381,23 +415,7 @@ class LearnedBackend:
             # rounded), so that a tight and a wide search range give it the same candidates.
             lo, hi = support_range(values, kmin, kmax, margin=1, quantum=1)
             search = (max(drange.dmin, SCALE * lo), min(drange.dmax, SCALE * hi))
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
-            out = self.net.complete(
-                lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, consume=True
-            )
-            del lt, rt, fl, fr  # consumed (mirrored in place)
-        d_l = out.left.full.float()[0, :h, :w]
-        # Mirrored back; the padding then sits on the right again, so the real columns come first.
-        d_r = out.right_mirrored.full.float()[0].flip(-1)[:h, :w]
-        up = {}
-        for name, reg, m in (("left", reg_l, out.mask_left), ("right", reg_r, out.mask_right)):
-            d, r = upsample_to_input(reg, h, w)
-            up[f"r_{name}"] = r[0]
-            up[f"seed_{name}"] = d[0].float()  # stage 1's own map: a propagation candidate
-            m_up = F.interpolate(m[:, None].float(), scale_factor=4, mode="nearest")[0, 0, :h, :w]
-            up[f"valid_{name}"] = m_up > 0.5
-        up["search"] = torch.tensor(search)
-        return {"d_left": d_l, "d_right": d_r, **up}
+        return reg_l, reg_r, search
 
     def _strip(
         self,
@@ -412,58 +430,78 @@ class LearnedBackend:
         """Final input-scale maps of rows ``[y0, y1)``: network, propagation (with the ``prior``'s
         hysteresis; ``carry_*``: its maps), occlusion fill, median and confidence (the numpy arrays
         ``estimate`` blends)."""
+        clock = self.clock
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
         # The views' greys (5 ms a view at 1080p): the propagation's census and the sub-pixel fit
         # compare them.
         g_l, g_r = (channel_mean(v[y0:y1]) for v in (pair.left, pair.right))
         if any(self.propagation):  # local: a strip (96 shared rows) behaves as the whole frame
-            d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
-            seeds = None
-            if "seed_left" in run:
-                seeds = (run["seed_left"].cpu().numpy(), run["seed_right"].cpu().numpy())
-            search = run.get("search") if self.block_matching else None
-            d_l, d_r = propagate_views(
-                g_l,
-                g_r,
-                d_l,
-                d_r,
-                *self.propagation,
-                margins=margins,
-                seeds=seeds,
-                match_range=None if search is None else (float(search[0]), float(search[1])),
-                prior=None if prior is None else prior.rows(y0, y1).maps,
-                full_match=self.full_block_matching and search is not None,
-            )
-            run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in (d_l, d_r))
+            with clock.stage("propagation"):
+                strip_prior = None if prior is None else prior.rows(y0, y1)
+                run["d_left"], run["d_right"] = self._propagate(run, g_l, g_r, margins, strip_prior)
         # What the next frame's prior is made of: the maps before the fill and the median, so
         # those run once on every frame's maps instead of again and again on held values.
         run["carry_left"], run["carry_right"] = run["d_left"], run["d_right"]
         if self.occlusion_fill:  # row-wise but for speckles, which the 96 shared rows cover
-            run["d_left"], run["d_right"] = fill_inconsistent(
-                run["d_left"], run["d_right"], self.lr_tol, *self.speckles, margins=margins
-            )
+            with clock.stage("occlusion_fill"):
+                run["d_left"], run["d_right"] = fill_inconsistent(
+                    run["d_left"], run["d_right"], self.lr_tol, *self.speckles, margins=margins
+                )
         if self.final_median > 1:  # local: the strips' shared rows cover it
-            run["d_left"], run["d_right"] = (
-                median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
-            )
+            with clock.stage("median"):
+                run["d_left"], run["d_right"] = (
+                    median_torch(run[k], self.final_median) for k in ("d_left", "d_right")
+                )
         if self.edge_median:  # local: the strips' shared rows cover its window
-            maps = edge_weighted_median_views(
-                run["d_left"].cpu().numpy(),
-                run["d_right"].cpu().numpy(),
-                pair.left[y0:y1],
-                pair.right[y0:y1],
-                self.edge_median,
-            )
-            run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
+            with clock.stage("edge_median"):
+                maps = edge_weighted_median_views(
+                    run["d_left"].cpu().numpy(),
+                    run["d_right"].cpu().numpy(),
+                    pair.left[y0:y1],
+                    pair.right[y0:y1],
+                    self.edge_median,
+                )
+                run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
         if polish and (self.subpixel or self.smooth):  # local (windows <= 9 px): shared rows cover them
-            run["d_left"], run["d_right"] = self._polish(
-                run["d_left"].cpu().numpy(), run["d_right"].cpu().numpy(), g_l, g_r
-            )
+            with clock.stage("polish"):
+                run["d_left"], run["d_right"] = self._polish(
+                    run["d_left"].cpu().numpy(), run["d_right"].cpu().numpy(), g_l, g_r
+                )
         # The confidence describes the final maps: r times their left-right agreement.
-        run["r_left"], run["r_right"] = confidence_from_lr_torch(
-            run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
-        )
+        with clock.stage("confidence"):
+            run["r_left"], run["r_right"] = confidence_from_lr_torch(
+                run["d_left"], run["d_right"], run["r_left"], run["r_right"], self.lr_tol, margins
+            )
         return {k: v.cpu().numpy() for k, v in run.items() if not k.startswith("seed_") and k != "search"}
+
+    def _propagate(
+        self,
+        run: dict[str, torch.Tensor],
+        g_l: np.ndarray,
+        g_r: np.ndarray,
+        margins: tuple[int, int],
+        prior: TemporalPrior | None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both maps of a strip's ``run`` after :func:`.propagation.propagate_views` (stage 1's
+        maps as seeds, block matching over ``run["search"]``, the strip's ``prior``)."""
+        d_l, d_r = (run[k].cpu().numpy() for k in ("d_left", "d_right"))
+        seeds = None
+        if "seed_left" in run:
+            seeds = (run["seed_left"].cpu().numpy(), run["seed_right"].cpu().numpy())
+        search = run.get("search") if self.block_matching else None
+        d_l, d_r = propagate_views(
+            g_l,
+            g_r,
+            d_l,
+            d_r,
+            *self.propagation,
+            margins=margins,
+            seeds=seeds,
+            match_range=None if search is None else (float(search[0]), float(search[1])),
+            prior=None if prior is None else prior.maps,
+            full_match=self.full_block_matching and search is not None,
+        )
+        return torch.from_numpy(d_l).to(self.device), torch.from_numpy(d_r).to(self.device)
 
     def _polish(
         self, d_l: np.ndarray, d_r: np.ndarray, g_l: np.ndarray, g_r: np.ndarray
@@ -486,12 +524,32 @@ class LearnedBackend:
     ) -> tuple[Disparity, TemporalPrior]:
         """:meth:`estimate`, and the maps the next frame's prior is made of (``PriorChain.update``):
         both maps after the propagation, before the occlusion fill and the median, on ``pair``'s
-        pixels."""
+        pixels. :attr:`stage_seconds` then holds its seconds per stage."""
         drange.check_fits(pair.width)
         h, w = pair.height, pair.width
         if prior is not None and prior.shape != (h, w):
             raise ValueError(f"prior {prior.shape} does not match the pair {h}x{w}")
-        offset = self.rows.offset_for(pair)
+        self.clock.reset()
+        with self.clock.stage("total"):
+            result = self._estimate_aligned(pair, drange, prior)
+        log.debug("learned stages (s): %s", ", ".join(f"{k} {v:.3f}" for k, v in self.clock.seconds.items()))
+        return result
+
+    @property
+    def stage_seconds(self) -> dict[str, float]:
+        """Wall seconds per stage of the last :meth:`estimate` (summed over its row strips), and
+        its ``total``: ``row_fit``, ``features``, ``correlation``, ``completion`` (refinement
+        included), ``stage1_maps``, ``propagation``, ``occlusion_fill``, ``median``,
+        ``edge_median``, ``polish``, ``confidence`` as they ran (the stages that did)."""
+        return self.clock.seconds
+
+    def _estimate_aligned(
+        self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None
+    ) -> tuple[Disparity, TemporalPrior]:
+        """:meth:`estimate_with_carry` after the checks: the rows aligned (fitted here unless
+        fixed), then the maps at the working size, back on ``pair``'s rows."""
+        with self.clock.stage("row_fit"):
+            offset = self.rows.offset_for(pair)
         if offset is not None:
             if prior is not None:
                 prior = TemporalPrior(prior.left, move_rows([prior.right], offset, to_aligned=True)[0])
@@ -520,9 +578,10 @@ class LearnedBackend:
         )
         d_l, d_r = (upscale_map(m, h, w, sx) for m in (disp.left, disp.right))
         if self.subpixel or self.smooth:  # sub-pixel values of the full-resolution views
-            d_l, d_r = polish_views(
-                d_l, d_r, channel_mean(pair.left), channel_mean(pair.right), self.subpixel, self.smooth
-            )
+            with self.clock.stage("polish"):
+                d_l, d_r = polish_views(
+                    d_l, d_r, channel_mean(pair.left), channel_mean(pair.right), self.subpixel, self.smooth
+                )
         up = Disparity(
             left=np.clip(d_l, drange.dmin, drange.dmax).astype(np.float32, copy=False),
             right=np.clip(d_r, drange.dmin, drange.dmax).astype(np.float32, copy=False),

@@ -72,6 +72,23 @@ def test_strips_bound_memory_and_agree(backend):
     assert np.median(np.abs(strips.left - whole.left)) < 1.0
 
 
+def test_stage_seconds_time_the_last_call_strips_summed(backend):
+    drange = DisparityRange(-16, 16)
+    pair, _ = synthetic_pair(160, 256, drange, seed=3)
+    backend.max_pixels, old = 160 * 96, backend.max_pixels
+    try:
+        backend.estimate(pair, drange)
+    finally:
+        backend.max_pixels = old
+    stages = backend.stage_seconds
+    ran = ["row_fit", "features", "correlation", "completion", "propagation", "occlusion_fill", "median"]
+    ran += ["edge_median", "polish", "confidence"]
+    assert set(ran) <= set(stages) and all(v >= 0 for v in stages.values())
+    assert sum(v for k, v in stages.items() if k != "total") <= stages["total"]
+    backend.estimate(*synthetic_pair(64, 48, drange)[:1], drange)  # a new call starts a new count
+    assert backend.stage_seconds["total"] < stages["total"]
+
+
 def test_device_choice():
     assert resolve_device("cpu").type == "cpu"
     assert resolve_device("auto").type in {"cpu", "cuda"}
