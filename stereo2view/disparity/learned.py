@@ -66,6 +66,8 @@ FINAL_MEDIAN = 5
 # on the dev scenes 3 lowered bad-2 on the four Middlebury sets (M2006 8.25 -> 7.92 %), left
 # KITTI as it was and raised the views a little; wider windows round off thin structures.
 EDGE_MEDIAN = 3
+# The step (px) a window of the map must span for the edge median to work there (``min_step``).
+EDGE_STEP = 2.0
 
 
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
@@ -222,7 +224,8 @@ class LearnedBackend:
     one-pixel choices of the propagation that flicker from frame to frame. Then, with
     ``edge_median`` = a window radius (0: off), the colour-guided weighted median at the maps'
     depth edges (:mod:`.edge_median`): the fattened or ragged rim of a near object moves onto
-    its colour edge (dev bad-2 8.25 -> 7.92 % on Middlebury 2006). Then the sub-pixel polish
+    its colour edge (dev bad-2 8.25 -> 7.92 % on Middlebury 2006), where a window spans more
+    than ``edge_step`` px. Then the sub-pixel polish
     (:mod:`.subpixel`): ``subpixel`` a parabola fit of each value on its textured window,
     ``smooth`` the disparity sigma (px; 0: off) of a range-bilateral smoothing (dev bad-2 7.92 ->
     7.80 %, KITTI D1 2.18 -> 1.86, view3 35.50 -> 35.77 dB). The confidence is
@@ -275,6 +278,7 @@ class LearnedBackend:
         block_matching: bool = True,
         full_block_matching: bool = False,
         edge_median: int = EDGE_MEDIAN,
+        edge_step: float = EDGE_STEP,
         subpixel: bool = True,
         smooth: float = SMOOTH_SIGMA,
         work_scale: float = 1.0,
@@ -293,6 +297,9 @@ class LearnedBackend:
         if edge_median < 0:
             raise ValueError(f"edge_median must be a window radius >= 0, got {edge_median}")
         self.edge_median = int(edge_median)
+        if edge_step < 0:
+            raise ValueError(f"edge_step must be a step in px >= 0, got {edge_step}")
+        self.edge_step = float(edge_step)
         if weights.endswith(".pt"):  # a training checkpoint (evaluation during training)
             ck = torch.load(weights, map_location="cpu", weights_only=False)
             state, card = (
@@ -460,6 +467,7 @@ class LearnedBackend:
                     pair.left[y0:y1],
                     pair.right[y0:y1],
                     self.edge_median,
+                    min_step=self.edge_step,
                 )
                 run["d_left"], run["d_right"] = (torch.from_numpy(v).to(self.device) for v in maps)
         if polish and (self.subpixel or self.smooth):  # local (windows <= 9 px): shared rows cover them

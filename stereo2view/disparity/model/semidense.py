@@ -115,15 +115,17 @@ def regress(cost: torch.Tensor, kmin: int, keep_log_prob: bool = False) -> Regre
     if keep_log_prob:  # training: columns without candidates read 0 so that no NaN reaches a gradient
         cost, best = cost.masked_fill(none_valid, 0.0), best.masked_fill(none_valid, 0.0)
         log_p = F.log_softmax(cost, dim=1)
-    # exp(cost - best): 1 at the argmax, 0 for out-of-image candidates (inference: NaN in columns
-    # without candidates, masked below).
-    k = torch.arange(n_cand, device=cost.device).view(1, n_cand, 1, 1)
-    e = torch.exp(cost - best) * ((k - idx).abs() <= RELIABILITY_WINDOW)
+    # exp(cost - best) over the window's candidates only (gathered: a third of the range's at
+    # -100..100, half the time): 1 at the argmax, 0 for out-of-image candidates and those beyond
+    # the range ends (inference: NaN in columns without candidates, masked below).
+    wr = RELIABILITY_WINDOW
+    k = idx + torch.arange(-wr, wr + 1, device=cost.device).view(1, 2 * wr + 1, 1, 1)  # (B, 2wr+1, h, w)
+    e = torch.exp(cost.gather(1, k.clamp(0, n_cand - 1)) - best) * ((k >= 0) & (k < n_cand))
     total = e.sum(dim=1, keepdim=True)  # >= 1
-    # Neighbours of the argmax; candidates beyond the range ends have zero probability.
+    # The argmax and its two neighbours (window positions wr - 1, wr, wr + 1).
     p_0 = 1.0 / total
-    p_m = e.gather(1, (idx - 1).clamp_min(0)) * (idx > 0) / total
-    p_p = e.gather(1, (idx + 1).clamp_max(n_cand - 1)) * (idx < n_cand - 1) / total
+    p_m = e[:, wr - 1 : wr] / total
+    p_p = e[:, wr + 1 : wr + 2] / total
     s = p_m + p_0 + p_p
     offset = (p_p - p_m) / s.clamp_min(1e-8)
     disp = torch.where(none_valid, 0.0, idx.to(cost.dtype) + kmin + offset).squeeze(1)
