@@ -324,6 +324,11 @@ def test_edge_median_moves_a_fattened_rim_onto_the_colour_edge(backend, monkeypa
     assert (backend.estimate(pair, r).left[11:17, [29, 42]] == 10.0).all()
     with pytest.raises(ValueError, match="edge_median"):
         create_backend("learned", device="cpu", edge_median=-1)
+    monkeypatch.setattr(backend, "edge_median", 3)
+    monkeypatch.setattr(backend, "edge_step", 8.5)  # the 8 px step no longer counts as an edge
+    assert (backend.estimate(pair, r).left[11:17, [29, 42]] == 10.0).all()
+    with pytest.raises(ValueError, match="edge_step"):
+        create_backend("learned", device="cpu", edge_step=-1)
 
 
 def test_the_census_greys_are_numpys_channel_mean_bit_for_bit():
