@@ -75,8 +75,8 @@ def train(minutes: float, workers: int, batch: int) -> None:
         threads=max(1, os.cpu_count() - workers),
         batch_size=batch,
         max_hours=minutes / 60,
-        stage1_lr=1.6e-5,  # the rates the committed run continues at (model card)
-        completion_lr=3.2e-5,
+        stage1_lr=6.4e-6,  # the rates the committed run continues at (model card)
+        completion_lr=1.28e-5,
         checkpoint_every=500,
         val_every=2000,
     )
