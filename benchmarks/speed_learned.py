@@ -71,6 +71,16 @@ def _best(fn, repeat: int) -> float:
     return min(times)
 
 
+def _fastest_stages(backend, pair, drange, repeat: int) -> dict[str, float]:
+    """``backend.stage_seconds`` of its fastest ``estimate`` of ``pair`` in ``repeat`` calls."""
+    best: dict[str, float] = {}
+    for _ in range(repeat):
+        backend.estimate(pair, drange)
+        if not best or backend.stage_seconds["total"] < best["total"]:
+            best = backend.stage_seconds
+    return best
+
+
 def matmul_rate(dtype: torch.dtype, n: int = 2048) -> float:
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     torch.matmul(a, b)
@@ -138,18 +148,10 @@ def main() -> None:
         with FlopCounterMode(display=False) as fc_comp:
             complete()
 
-    def fastest_stages() -> dict[str, float]:
-        best: dict[str, float] = {}
-        for _ in range(a.repeat):
-            be.estimate(pair, drange)
-            if not best or be.stage_seconds["total"] < best["total"]:
-                best = be.stage_seconds
-        return best
-
-    stages_fitting = fastest_stages()  # fits the pair's rows each call
+    stages_fitting = _fastest_stages(be, pair, drange, a.repeat)  # fits the pair's rows each call
     rows = fit_row_offset([pair])
     be.fix_row_offset(rows)  # as the pipeline runs it: fitted once per run
-    stages = fastest_stages()
+    stages = _fastest_stages(be, pair, drange, a.repeat)
     d = kmax - kmin + 1
     hq, wq = fl.shape[-2:]
     corr_flop = 2 * 2 * hq * wq * fl.shape[1] * d  # both reference views, one dot product per candidate
@@ -164,9 +166,9 @@ def main() -> None:
     fast_opts = dict(load_preset("fast").settings.get("options", {}))
     fast = create_backend("learned", weights=a.weights, device="cpu", **fast_opts)
     fast.estimate(pair, drange)
-    t_fast = _best(lambda: fast.estimate(pair, drange), a.repeat)
+    t_fast = _fastest_stages(fast, pair, drange, a.repeat)["total"]
     fast.fix_row_offset(rows)
-    t_fast_fixed = _best(lambda: fast.estimate(pair, drange), a.repeat)
+    t_fast_fixed = _fastest_stages(fast, pair, drange, a.repeat)["total"]
     sgbm = create_backend("sgbm")
     sgbm.estimate(pair, drange)
     t_sgbm = _best(lambda: sgbm.estimate(pair, drange), a.repeat)

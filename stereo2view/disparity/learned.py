@@ -286,7 +286,7 @@ class LearnedBackend:
         align_rows: bool = True,
     ) -> None:
         self.rows = RowAlignment(align_rows)
-        self.clock = StageClock()  # the last estimate's seconds per stage (``stage_seconds``)
+        self._clock = StageClock()  # the last estimate's seconds per stage (``stage_seconds``)
         work_scale_for(64, 64, work_scale, work_pixels)  # checks both
         self.work_scale, self.work_pixels = float(work_scale), int(work_pixels)
         self.narrow_range, self.block_matching = narrow_range, block_matching
@@ -375,7 +375,7 @@ class LearnedBackend:
         """One strip: ``(h, W, 3)`` images -> input-scale ``(h, W)`` tensors of both views."""
         h, w = left.shape[:2]
         fused = self.fused
-        clock = self.clock
+        clock = self._clock
         with clock.stage("features"):
             lt, rt, fl, fr = self._encode(left, right)
         with clock.stage("correlation"):
@@ -409,7 +409,8 @@ class LearnedBackend:
         ``narrow_range``) and the input-px range the block-matching seeds search."""
         s1 = self.net.stage1
         kmin, kmax = candidate_range(drange.dmin, drange.dmax)
-        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width=math.ceil(w / 4))
+        valid_width = math.ceil(w / 4)  # feature columns of the real image (the rest is padding)
+        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, valid_width)
         search = (drange.dmin, drange.dmax)  # input px: what the block-matching seeds search
         if self.narrow_range:  # a second pass over the candidates the scene uses
             ml, mr = semi_dense_masks(reg_l, reg_r, self.net.tau)
@@ -417,7 +418,7 @@ class LearnedBackend:
             lo, hi = support_range(values, kmin, kmax)
             if (lo, hi) != (kmin, kmax):
                 log.debug("candidates %d..%d narrowed to %d..%d (feature px)", kmin, kmax, lo, hi)
-                reg_l, reg_r = s1.regress_features(fl, fr, lo, hi, valid_width=math.ceil(w / 4))
+                reg_l, reg_r = s1.regress_features(fl, fr, lo, hi, valid_width)
             # The block matching searches the scene's own support (one candidate of margin, not
             # rounded), so that a tight and a wide search range give it the same candidates.
             lo, hi = support_range(values, kmin, kmax, margin=1, quantum=1)
@@ -437,7 +438,7 @@ class LearnedBackend:
         """Final input-scale maps of rows ``[y0, y1)``: network, propagation (with the ``prior``'s
         hysteresis; ``carry_*``: its maps), occlusion fill, median and confidence (the numpy arrays
         ``estimate`` blends)."""
-        clock = self.clock
+        clock = self._clock
         run = self._run(pair.left[y0:y1], pair.right[y0:y1], drange)
         # The views' greys (5 ms a view at 1080p): the propagation's census and the sub-pixel fit
         # compare them.
@@ -537,10 +538,12 @@ class LearnedBackend:
         h, w = pair.height, pair.width
         if prior is not None and prior.shape != (h, w):
             raise ValueError(f"prior {prior.shape} does not match the pair {h}x{w}")
-        self.clock.reset()
-        with self.clock.stage("total"):
+        self._clock.reset()
+        with self._clock.stage("total"):
             result = self._estimate_aligned(pair, drange, prior)
-        log.debug("learned stages (s): %s", ", ".join(f"{k} {v:.3f}" for k, v in self.clock.seconds.items()))
+        if log.isEnabledFor(logging.DEBUG):
+            stages = ", ".join(f"{k} {v:.3f}" for k, v in self.stage_seconds.items())
+            log.debug("%s stages (s): %s", self.name, stages)
         return result
 
     @property
@@ -548,15 +551,16 @@ class LearnedBackend:
         """Wall seconds per stage of the last :meth:`estimate` (summed over its row strips), and
         its ``total``: ``row_fit``, ``features``, ``correlation``, ``completion`` (refinement
         included), ``stage1_maps``, ``propagation``, ``occlusion_fill``, ``median``,
-        ``edge_median``, ``polish``, ``confidence`` as they ran (the stages that did)."""
-        return self.clock.seconds
+        ``edge_median``, ``polish``, ``confidence`` as they ran (the stages that did; ``sgbm-complete``:
+        ``sgbm`` in place of ``correlation`` and ``stage1_maps``)."""
+        return self._clock.seconds
 
     def _estimate_aligned(
         self, pair: StereoPair, drange: DisparityRange, prior: TemporalPrior | None
     ) -> tuple[Disparity, TemporalPrior]:
         """:meth:`estimate_with_carry` after the checks: the rows aligned (fitted here unless
         fixed), then the maps at the working size, back on ``pair``'s rows."""
-        with self.clock.stage("row_fit"):
+        with self._clock.stage("row_fit"):
             offset = self.rows.offset_for(pair)
         if offset is not None:
             if prior is not None:
@@ -586,7 +590,7 @@ class LearnedBackend:
         )
         d_l, d_r = (upscale_map(m, h, w, sx) for m in (disp.left, disp.right))
         if self.subpixel or self.smooth:  # sub-pixel values of the full-resolution views
-            with self.clock.stage("polish"):
+            with self._clock.stage("polish"):
                 d_l, d_r = polish_views(
                     d_l, d_r, channel_mean(pair.left), channel_mean(pair.right), self.subpixel, self.smooth
                 )

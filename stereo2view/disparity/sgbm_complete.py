@@ -51,8 +51,11 @@ class SgbmCompletedBackend(LearnedBackend):
     def _run(self, left: np.ndarray, right: np.ndarray, drange: DisparityRange) -> dict[str, torch.Tensor]:
         h, w = left.shape[:2]
         fused = self.fused
-        lt, rt, fl, fr = self._encode(left, right)
-        sg = self.sgbm.estimate(StereoPair(left, right), drange)
+        clock = self._clock
+        with clock.stage("features"):
+            lt, rt, fl, fr = self._encode(left, right)
+        with clock.stage("sgbm"):
+            sg = self.sgbm.estimate(StereoPair(left, right), drange)
         hp, wp = lt.shape[-2:]
 
         def at_features(m: np.ndarray, fill) -> torch.Tensor:  # (h, w) -> (1, Hp/4, Wp/4) at 4j + 2
@@ -62,7 +65,10 @@ class SgbmCompletedBackend(LearnedBackend):
         reg_l = Regression(at_features(sg.left / 4, 0.0), at_features(sg.confidence, 0.0))
         reg_r = Regression(at_features(sg.right / 4, 0.0), at_features(sg.confidence_right, 0.0))
         masks = (at_features(sg.valid, False), at_features(sg.valid_right, False))
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
+        with (
+            clock.stage("completion"),
+            torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused),
+        ):
             out = self.net.complete(
                 lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=fused, masks=masks, consume=True
             )
