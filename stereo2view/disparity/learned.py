@@ -236,12 +236,13 @@ class LearnedBackend:
     mean per-sample |delta bad-2|: 0.50 / 0.12 / 0.11 / 0.07 / 0.19 pp on Middlebury 2006 /
     Cones / motorcycle / MiddEval3 / KITTI, against 0.33 / 0.65 / 0.01 / 0.15 / 0.43 for the
     chain before). ``block_matching``: the propagation first offers each pixel the value of a
-    census block matching at half resolution over the scene's support
-    (:func:`.propagation.block_match`, left-right checked, textured areas only): structures a
-    few px wide that the 1/4-scale network never held (dev bad-2 8.84 -> 8.25 % on Middlebury
-    2006). ``full_block_matching`` (opt-in, ``--model-option full_block_matching=true``): the
-    same block matching at full resolution first (dev bad-2 lower on all five sets, Middlebury
-    2006 8.25 -> 8.07 %, KITTI D1 2.19 -> 2.21; about 1.5 s more a 1080p frame). Frames above
+    census block matching at half resolution over the scene's support, in steps of one
+    full-resolution px (:func:`.propagation.block_match`, left-right checked, textured areas
+    only): structures a few px wide that the 1/4-scale network never held (dev bad-2 8.84 ->
+    8.25 % on Middlebury 2006). ``full_block_matching`` (opt-in, ``--model-option
+    full_block_matching=true``): the same block matching at full resolution first (dev bad-2
+    lower on all five sets, Middlebury 2006 8.25 -> 8.07 %, KITTI D1 2.19 -> 2.21; about 1.5 s
+    more a 1080p frame). Frames above
     ``max_pixels`` run in full-width row strips with ``overlap`` shared rows (linear blend), so
     memory stays bounded at 4K. ``work_scale`` (0 < s <= 1) and ``work_pixels`` (a cap on the
     working frame's pixels, 0 = none; the ``fast`` preset: 960 x 540): the chain up to the medians

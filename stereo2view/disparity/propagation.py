@@ -12,9 +12,9 @@ cheapest candidate per pixel. Each round also proposes the pixel's own value mov
 a 1/4-scale network is often off by 2-4 px on slanted and thin surfaces, where no neighbour holds
 the right value. Rounds at half resolution reach twice as far; the full-resolution rounds then
 settle the edges. Before the rounds, each pixel may take the value of a census block matching at
-half resolution over the scene's range (:func:`block_match`, left-right checked, with a larger
-margin): a structure a few px wide that no neighbour holds. Otherwise no search range is
-involved (the caller clips the result to its own). The
+half resolution over the scene's range (:func:`block_match`, in steps of one full-resolution
+px, left-right checked, with a larger margin): a structure a few px wide that no neighbour
+holds. Otherwise no search range is involved (the caller clips the result to its own). The
 choice step and the block matching run compiled (:mod:`.propagation_kernel`, one pass per row for
 all candidates); numpy versions, one whole candidate map at a time, are kept as their reference
 (``engine="numpy"``).
@@ -76,8 +76,11 @@ HALF_WINDOW = 5
 SEED_WINDOW = 5
 FULL_WINDOW = 3
 # Block-matching seeds (``propagate_views(match_range=...)``): winner-take-all census matching at
-# half resolution over the search range, 5x5 boxes (10x10 px of the full image), left-right
-# checked. A 1/4-scale network cannot hold a structure a few px wide; a full-search matcher at
+# half resolution over the search range in steps of one full-resolution px (the other view's two
+# phases, :func:`_odd_phase`), 5x5 boxes (10x10 px of the full image), left-right checked. In whole
+# half-resolution px the seeds held only even disparities: a scene moved by an odd number of px
+# matched worse (Lampshade1 6.6 / 7.5 / 6.4 / 7.1 % bad-2 moved by 0 / 1 / 2 / 3 px). A 1/4-scale
+# network cannot hold a structure a few px wide; a full-search matcher at
 # half resolution can, where its match is clearly better. Winner-take-all values carry no
 # smoothness, so they must win by 2 bits a window pixel (4x a neighbour's margin; on the dev sets
 # 0.5 and 1 let wrong matches on KITTI's road through: D1 3.0 and 2.8 % against 2.2 %).
@@ -97,7 +100,8 @@ MATCH_MIN_STD = 0.005
 # no prior 0.039 / 0.042 / 0.103, 2 bits 0.011 / 0.016 / 0.025 at the same bad-2; 1.5 bits a
 # little more flicker (0.015 / 0.022 on three 48-frame clips against 0.012 / 0.020).
 PRIOR_MARGIN = 2.0
-MATCH_MAX_CANDIDATES = 256  # at half resolution (a span of 512 px): wider, no block matching (its time)
+# Half-resolution px of span (512 px, 513 half-step candidates): wider, no block matching (its time).
+MATCH_MAX_CANDIDATES = 256
 
 
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
@@ -296,36 +300,44 @@ def block_match(
     window: int = MATCH_WINDOW,
     dead: int = 0,
     engine: str = "numba",
+    c_other_odd: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Winner-take-all integer disparity ``(H, W)`` float32 px of the reference view over
-    ``[dmin, dmax]``: per pixel the candidate whose :func:`census` cost, summed over a ``window``
-    box, is lowest (ties: the smaller candidate). A match outside the other view, or in its first
-    ``dead`` columns, costs ``OUTSIDE_BITS`` a pixel. ``engine``: ``"numba"``
-    (:func:`.propagation_kernel.block_match_kernel`) or ``"numpy"`` (the reference, one candidate
-    at a time over the whole image); the results are identical."""
-    if c_ref.shape != c_other.shape:
+    """Winner-take-all disparity ``(H, W)`` float32 px of the reference view over ``[dmin,
+    dmax]``: per pixel the candidate whose :func:`census` cost, summed over a ``window`` box, is
+    lowest (ties: the smaller candidate). A match outside the other view, or in its first ``dead``
+    columns, costs ``OUTSIDE_BITS`` a pixel. Candidates are the integers, or with
+    ``c_other_odd`` (the other view's signatures half a pixel to the left: its image at ``x -
+    0.5``, :func:`_odd_phase`) the half steps ``dmin, dmin + 0.5, ..., dmax``. ``engine``:
+    ``"numba"`` (:func:`.propagation_kernel.block_match_kernel`) or ``"numpy"`` (the reference,
+    one candidate at a time over the whole image); the results are identical."""
+    if c_ref.shape != c_other.shape or (c_other_odd is not None and c_other_odd.shape != c_ref.shape):
         raise ValueError(f"signatures {c_ref.shape} and {c_other.shape} differ")
     if dmin > dmax:
         raise ValueError(f"empty range {dmin}..{dmax}")
     if window < 1 or window % 2 == 0:
         raise ValueError(f"window must be odd and >= 1, got {window}")
     ref = np.ascontiguousarray(c_ref, dtype=np.int32)
-    other = _with_dead(c_other, dead)
+    phases = (c_other,) if c_other_odd is None else (c_other, c_other_odd)
+    others = np.stack([_with_dead(c, dead) for c in phases])
+    umin, umax = len(phases) * int(dmin), len(phases) * int(dmax)
     if engine == "numba":
-        return block_match_kernel(ref, other, int(dmin), int(dmax), window, OUTSIDE_BITS)
+        return block_match_kernel(ref, others, umin, umax, window, OUTSIDE_BITS)
     if engine != "numpy":
         raise ValueError(f"engine must be 'numba' or 'numpy', got {engine!r}")
-    return _block_match_numpy(ref, other, dmin, dmax, window)
+    return _block_match_numpy(ref, others, umin, umax, window)
 
 
-def _block_match_numpy(ref: np.ndarray, other: np.ndarray, dmin: int, dmax: int, window: int) -> np.ndarray:
+def _block_match_numpy(ref: np.ndarray, others: np.ndarray, umin: int, umax: int, window: int) -> np.ndarray:
     """:func:`block_match`, one candidate disparity at a time over the whole image (XOR, bit
-    count, box filter, compare)."""
+    count, box filter, compare); ``others`` and the candidates as in
+    :func:`.propagation_kernel.block_match_kernel`."""
     h, w = ref.shape
+    phases = others.shape[0]
     best = np.full((h, w), np.iinfo(np.uint16).max, np.uint16)  # box costs <= 24 * window^2
     arg = np.zeros((h, w), np.float32)
     cost = np.empty((h, w), np.uint8)
-    for d in range(dmin, dmax + 1):
+    for u in range(umin, umax + 1):
+        d, other = u // phases, others[u % phases]  # whole px of the shift, the phase it reads
         cost.fill(OUTSIDE_BITS)
         lo, hi = max(d, 0), min(w + d, w)  # reference columns x whose match x - d is in the view
         if lo < hi:
@@ -338,8 +350,19 @@ def _block_match_numpy(ref: np.ndarray, other: np.ndarray, dmin: int, dmax: int,
         )
         take = box < best
         np.copyto(best, box, where=take)
-        arg[take] = d
+        arg[take] = np.float32(u) / np.float32(phases)
     return arg
+
+
+def _odd_phase(grey: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """:func:`census` of the full-resolution ``grey`` moved one px to the right and resized to
+    ``size`` (``(w, h)``, area): at half resolution, the view half a pixel to the left of its own
+    half image (column ``j`` covers columns ``2j - 1, 2j`` where the half image covers ``2j,
+    2j + 1``)."""
+    moved = np.empty_like(grey, dtype=np.float32)
+    moved[:, 1:] = grey[:, :-1]
+    moved[:, 0] = grey[:, 0]
+    return census(cv2.resize(moved, size, interpolation=cv2.INTER_AREA))
 
 
 def _matched_seeds(
@@ -349,14 +372,19 @@ def _matched_seeds(
     dmax: int,
     margins: tuple[int, int],
     engine: str = "numba",
+    odd: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`block_match` maps of both views (the right one as the mirrored problem) at the
     resolution of ``greys`` and their signatures ``sigs``, NaN where the two disagree by more
-    than ``MATCH_LR_TOL`` and where the image is flatter than ``MATCH_MIN_STD`` over the box."""
+    than ``MATCH_LR_TOL`` and where the image is flatter than ``MATCH_MIN_STD`` over the box.
+    ``odd``: the other views' odd phases (:func:`_odd_phase` of the right view and of the mirrored
+    left one): candidates in half steps."""
+    odd_r, odd_ml = (None, None) if odd is None else odd
     with ThreadPoolExecutor(2) as pool:
         match = partial(block_match, dmin=dmin, dmax=dmax, window=MATCH_WINDOW, engine=engine)
-        left = pool.submit(match, sigs.left, sigs.right, dead=margins[1])
-        right = pool.submit(match, sigs.mirrored_right, sigs.mirrored_left, dead=margins[0])
+        left = pool.submit(match, sigs.left, sigs.right, dead=margins[1], c_other_odd=odd_r)
+        mirrored = sigs.mirrored_right, sigs.mirrored_left
+        right = pool.submit(match, *mirrored, dead=margins[0], c_other_odd=odd_ml)
         m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
     ok_l, ok_r = lr_check(m_l, m_r, MATCH_LR_TOL)
     box = (MATCH_WINDOW, MATCH_WINDOW)
@@ -451,10 +479,11 @@ def propagate_views(
     completion) that each pixel may take first, at full resolution, where it matches better
     (:func:`adopt`): completion smooths away thin near structures that stage 1 still saw.
     ``match_range``: ``(dmin, dmax)`` px: first of all, each pixel may take the value of a
-    census block matching at half resolution over that range (:func:`block_match`, both views,
-    left-right checked, textured), where it matches better by ``MATCH_MARGIN`` bits a pixel: thin and
-    small structures the 1/4-scale network never held (skipped over ``MATCH_MAX_CANDIDATES``
-    half-resolution candidates or more: its time grows with the span). ``full_match``: before
+    census block matching at half resolution over that range (:func:`block_match` in steps of
+    one full-resolution px, both views, left-right checked, textured), where it matches better
+    by ``MATCH_MARGIN`` bits a pixel: thin and small structures the 1/4-scale network never
+    held (skipped over a span of ``MATCH_MAX_CANDIDATES`` half-resolution px or more: its time
+    grows with the span). ``full_match``: before
     that, the same block matching at full resolution (5x5 px boxes) over ``match_range``, taken
     where it matches better by ``MATCH_MARGIN``: sharper depth edges and thinner structures, at
     about 2 s more a 1080p frame on 2 Skylake cores (opt-in). ``prior``: the previous
@@ -504,7 +533,12 @@ def propagate_views(
         and half_sigs is not None
         and full_sigs is not None
     ):
-        m_l, m_r = (up(2 * m) for m in _matched_seeds(half_greys, half_sigs, *span, half_margins, engine))
+        # In half steps (both phases of the other view): the seeds land on every full-resolution
+        # px, not only the even ones, so a scene moved by an odd number of px matches as well.
+        with ThreadPoolExecutor(2) as pool:
+            odd = tuple(pool.map(_odd_phase, (right, left[:, ::-1]), (size, size)))
+        half_seeds = _matched_seeds(half_greys, half_sigs, *span, half_margins, engine, odd)
+        m_l, m_r = (up(2 * m) for m in half_seeds)
         d_l, d_r = _take_matches(full_sigs, d_l, d_r, (m_l, m_r), margins, engine)
     if seeds is not None and full_sigs is not None:
         take_seeds = partial(adopt, window=SEED_WINDOW, margin=MARGIN, engine=engine)

@@ -17,7 +17,8 @@ outside the view, or where the other view's signature is ``-1`` (a dead column),
 ``outside`` bits. The box sum replicates the cost image's border (``cv2.BORDER_REPLICATE``).
 
 Block matching (:func:`block_match_kernel`): bit for bit ``propagation._block_match_numpy``, with
-the same running box sums over a ring of cost rows per candidate disparity.
+the same running box sums over a ring of cost rows per candidate disparity; in whole px or, given
+the other view's second phase (half a pixel to the left), in half px.
 
 The kernels run on the calling thread and release the GIL: the two views run side by side.
 Bit counts use LLVM's ``ctpop`` (one ``popcnt`` instruction where the CPU has it; numba does not
@@ -217,13 +218,17 @@ def choose_kernel(
 
 
 @njit(cache=True, nogil=True)
-def block_match_kernel(ref, other, dmin, dmax, window, outside):
-    """Winner-take-all integer disparity ``(H, W)`` float32 of the reference signatures ``ref``
-    against ``other`` (int32 ``(H, W)``, -1 where a match counts as outside) over
-    ``dmin..dmax``: per pixel the candidate with the lowest ``window`` box cost (borders
-    replicated), ties to the smaller one. A match outside costs ``outside`` bits."""
+def block_match_kernel(ref, others, umin, umax, window, outside):
+    """Winner-take-all disparity ``(H, W)`` float32 of the reference signatures ``ref`` against
+    the other view's (int32, -1 where a match counts as outside): per pixel the candidate with the
+    lowest ``window`` box cost (borders replicated), ties to the smaller one. A match outside
+    costs ``outside`` bits. ``others`` ``(P, H, W)``: ``P = 1``, the other view, candidates the
+    integers ``umin..umax``; ``P = 2``, the other view and the same view half a pixel to the left
+    (its image at ``x - 0.5``), candidates ``u / 2`` for ``u`` in ``umin..umax``: candidate
+    ``m + 0.5`` reads the second at ``x - m``."""
     h, w = ref.shape
-    n = dmax - dmin + 1
+    phases = others.shape[0]
+    n = umax - umin + 1
     r = window // 2
     slots = window + 1
     ring = np.empty((n, slots, w), np.uint8)
@@ -232,29 +237,32 @@ def block_match_kernel(ref, other, dmin, dmax, window, outside):
     box = np.empty(w, np.int32)
     arg = np.empty((h, w), np.float32)
     o8 = np.uint8(outside)
+    step = np.float32(1.0 / phases)
     computed = -1
     for y in range(h):
         while computed < min(y + r, h - 1):
             computed += 1
-            rr, oo = ref[computed], other[computed]
+            rr = ref[computed]
             for k in range(n):
-                d = dmin + k
+                u = umin + k
+                d = u >> 1 if phases == 2 else u  # floor(u / 2): the whole px of the shift
+                oo = others[u & 1 if phases == 2 else 0, computed]
                 out = ring[k, computed % slots]
                 lo, hi = _inside(-d, w)  # columns whose match x - d is inside
                 out[:lo] = outside
                 out[hi:] = outside
                 oo_d = oo[lo - d : hi - d]
                 for x in range(lo, hi):
-                    u, i = np.uint64(x), np.uint64(x - lo)
+                    uu, i = np.uint64(x), np.uint64(x - lo)
                     s = oo_d[i]
-                    c = _ctpop32(np.uint32(rr[u] ^ s))
-                    out[u] = o8 if s == -1 else np.uint8(c)
+                    c = _ctpop32(np.uint32(rr[uu] ^ s))
+                    out[uu] = o8 if s == -1 else np.uint8(c)
         a = arg[y]
         for k in range(n):
             col = cols[k]
             _column_sums(ring[k], y, h, r, slots, col)
             _box_row(col, window, 0, box)
-            d = np.float32(dmin + k)
+            d = np.float32(umin + k) * step
             if k == 0:
                 best[:] = box
                 a[:] = d

@@ -194,9 +194,14 @@ def test_compiled_kernels_equal_the_numpy_references_on_any_size(h, w, window):
     cands = [(0, dx, dy, 0.0, 0) for dx, dy in OFFSETS] + [(0, 0, 0, s, 3) for s in (-1.0, 1.0)]
     ref = _choose(c_ref, other, d[None], cands, window, window, engine="numpy")
     np.testing.assert_array_equal(_choose(c_ref, other, d[None], cands, window, window), ref)
+    c_odd = census(rng.random((h, w), dtype=np.float32))  # stands for the other view's odd phase
     for dmin, dmax in ((-4, 16), (-80, -70), (3, 3), (-200, 200)):
         ref = block_match(c_l, c_r, dmin, dmax, window, dead=2, engine="numpy")
         np.testing.assert_array_equal(block_match(c_l, c_r, dmin, dmax, window, dead=2), ref)
+        kw = {"dead": 2, "c_other_odd": c_odd}
+        ref = block_match(c_l, c_r, dmin, dmax, window, engine="numpy", **kw)
+        np.testing.assert_array_equal(block_match(c_l, c_r, dmin, dmax, window, **kw), ref)
+        assert set(np.unique(ref * 2) % 1) <= {0.0}  # half steps
 
 
 def test_block_matching_finds_the_scene_in_both_views():
@@ -213,6 +218,27 @@ def test_block_matching_finds_the_scene_in_both_views():
     assert (m_r[bg] == 2).mean() > 0.95
     ok, _ = lr_check(m_l, m_r, 1.0)
     assert ok[inner].mean() > 0.95 and ok[bg].mean() > 0.95
+
+
+@pytest.mark.parametrize("d_fg", [9, 10, -7])
+def test_half_resolution_block_matching_lands_on_odd_disparities(d_fg):
+    """With the other view's odd phase the half-resolution candidates run in half steps: a square
+    at an odd disparity (9 or -7 px) matches at exactly half of it, as an even one (10 px) does;
+    in whole half-resolution px its match is a px off."""
+    import cv2
+
+    from stereo2view.disparity.propagation import _odd_phase, block_match
+
+    left, right, gt_l, _ = _scene(h=96, w=256, d_bg=2, d_fg=d_fg, x0=80, x1=176, seed=11)
+    size = (128, 48)
+    half = [census(cv2.resize(v, size, interpolation=cv2.INTER_AREA)) for v in (left, right)]
+    phased = block_match(*half, -6, 8, c_other_odd=_odd_phase(right, size))
+    whole = block_match(*half, -6, 8)
+    inner = (slice(12, 20), slice(48, 80))  # the square's middle at half resolution
+    assert (phased[inner] == d_fg / 2).mean() > 0.95
+    assert (np.abs(phased[36:44, 8:120] - 1.0) == 0).mean() > 0.95  # the background: 2 px
+    if d_fg % 2:
+        assert (whole[inner] == d_fg / 2).mean() == 0.0
 
 
 def test_block_matching_seeds_bring_back_a_structure_the_maps_lack():
