@@ -536,8 +536,8 @@ def propagate_views(
         # In half steps (both phases of the other view): the seeds land on every full-resolution
         # px, not only the even ones, so a scene moved by an odd number of px matches as well.
         with ThreadPoolExecutor(2) as pool:
-            odd = tuple(pool.map(_odd_phase, (right, left[:, ::-1]), (size, size)))
-        half_seeds = _matched_seeds(half_greys, half_sigs, *span, half_margins, engine, odd)
+            odd_r, odd_ml = pool.map(_odd_phase, (right, left[:, ::-1]), (size, size))
+        half_seeds = _matched_seeds(half_greys, half_sigs, *span, half_margins, engine, (odd_r, odd_ml))
         m_l, m_r = (up(2 * m) for m in half_seeds)
         d_l, d_r = _take_matches(full_sigs, d_l, d_r, (m_l, m_r), margins, engine)
     if seeds is not None and full_sigs is not None:
