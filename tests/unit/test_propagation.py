@@ -236,7 +236,7 @@ def test_half_resolution_block_matching_lands_on_odd_disparities(d_fg):
     whole = block_match(*half, -6, 8)
     inner = (slice(12, 20), slice(48, 80))  # the square's middle at half resolution
     assert (phased[inner] == d_fg / 2).mean() > 0.95
-    assert (np.abs(phased[36:44, 8:120] - 1.0) == 0).mean() > 0.95  # the background: 2 px
+    assert (phased[36:44, 8:120] == 1.0).mean() > 0.95  # the background: 2 px
     if d_fg % 2:
         assert (whole[inner] == d_fg / 2).mean() == 0.0
 
