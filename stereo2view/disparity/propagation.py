@@ -194,11 +194,11 @@ def _inputs(
     return np.ascontiguousarray(c_ref, dtype=np.int32), other, np.ascontiguousarray(d, dtype=np.float32)
 
 
-def _with_dead(c_other: np.ndarray, dead: int) -> np.ndarray:
-    """An int32 copy of the other view's signatures, its first ``dead`` columns -1: a match there
-    reads as outside the view."""
+def _with_dead(c_other: np.ndarray | tuple[np.ndarray, ...], dead: int) -> np.ndarray:
+    """An int32 copy of the other view's signatures (``(H, W)``, or a tuple of them stacked to
+    ``(P, H, W)``), its first ``dead`` columns -1: a match there reads as outside the view."""
     other = np.array(c_other, dtype=np.int32)
-    other[:, : max(0, dead)] = -1
+    other[..., : max(0, dead)] = -1
     return other
 
 
@@ -318,7 +318,7 @@ def block_match(
         raise ValueError(f"window must be odd and >= 1, got {window}")
     ref = np.ascontiguousarray(c_ref, dtype=np.int32)
     phases = (c_other,) if c_other_odd is None else (c_other, c_other_odd)
-    others = np.stack([_with_dead(c, dead) for c in phases])
+    others = _with_dead(phases, dead)  # (P, H, W): one copy
     umin, umax = len(phases) * int(dmin), len(phases) * int(dmax)
     if engine == "numba":
         return block_match_kernel(ref, others, umin, umax, window, OUTSIDE_BITS)
