@@ -31,20 +31,22 @@ def _wmf_kernel(d, guide, edge, r, lut, out):
     without the GIL."""
     h, w = d.shape
     n = (2 * r + 1) * (2 * r + 1)
-    vals = np.empty(n, np.float32)
-    wts = np.empty(n, np.float32)
-    scale = np.float32((lut.shape[0] - 1) / 3.0)
+    vals = np.empty((3, n), np.float32)  # row 0: the window; all three: the selection's buffers
+    wts = np.empty((3, n), np.float32)
     for y in range(h):
         for x in range(w):
             if edge[y, x]:
-                _median_at(d, guide, y, x, r, lut, scale, vals, wts, out)
+                k, tot = _gather(d, guide, y, x, r, lut, vals[0], wts[0])
+                out[y, x] = _weighted_select(vals, wts, k, np.float32(0.5) * tot, d[y, x])
 
 
 @njit(cache=True, nogil=True)
-def _median_at(d, guide, y, x, r, lut, scale, vals, wts, out):
-    """``out[y, x]``: the weighted median of ``d``'s window around ``(y, x)``."""
+def _gather(d, guide, y, x, r, lut, vals, wts):
+    """The values of ``d``'s window around ``(y, x)`` into ``vals`` and their colour weights into
+    ``wts``; returns their count and the weights' sum."""
     h, w = d.shape
     top = np.float32(lut.shape[0] - 1)
+    scale = np.float32((lut.shape[0] - 1) / 3.0)
     c0, c1, c2 = guide[y, x, 0], guide[y, x, 1], guide[y, x, 2]
     k = 0
     tot = np.float32(0.0)
@@ -57,42 +59,45 @@ def _median_at(d, guide, y, x, r, lut, scale, vals, wts, out):
             wts[k] = wt
             tot += wt
             k += 1
-    out[y, x] = _weighted_select(vals, wts, k, np.float32(0.5) * tot)
+    return k, tot
 
 
 @njit(cache=True, nogil=True)
-def _weighted_select(vals, wts, k, target):
-    """The smallest of ``vals[:k]`` whose cumulative weight in ascending order reaches ``target``
-    (a weighted quickselect: three-way partitions around the middle element, weights moved
-    along; reorders both arrays)."""
-    lo, hi = 0, k
+def _weighted_select(vals, wts, m, target, p):
+    """The smallest of ``vals[0, :m]`` whose cumulative weight in ascending order reaches
+    ``target``: a weighted quickselect around ``p`` (one of the values; the centre pixel's is a
+    good first guess), then the middle element of what is left. Each pass copies the values below
+    and above the pivot into the other two rows of ``vals``/``wts`` without branching (every
+    element is written to both, the counts advance by the comparisons): this runs about twice as
+    fast as an in-place partition, whose branches the CPU cannot predict."""
+    src = 0
     while True:
-        p = vals[(lo + hi) // 2]
-        lt, i, gt = lo, lo, hi  # [lo, lt) < p, [lt, i) == p, [gt, hi) > p
-        w_lt = np.float32(0.0)
+        lo, hi = (src + 1) % 3, (src + 2) % 3
+        n_lo = 0
+        n_hi = 0
+        w_lo = np.float32(0.0)
         w_eq = np.float32(0.0)
-        while i < gt:
-            v = vals[i]
-            if v < p:
-                vals[i], vals[lt] = vals[lt], v
-                wts[i], wts[lt] = wts[lt], wts[i]
-                w_lt += wts[lt]
-                lt += 1
-                i += 1
-            elif v > p:
-                gt -= 1
-                vals[i], vals[gt] = vals[gt], v
-                wts[i], wts[gt] = wts[gt], wts[i]
-            else:
-                w_eq += wts[i]
-                i += 1
-        if w_lt >= target:
-            hi = lt
-        elif w_lt + w_eq >= target or gt == hi:
+        for i in range(m):
+            v = vals[src, i]
+            wt = wts[src, i]
+            vals[lo, n_lo] = v
+            wts[lo, n_lo] = wt
+            vals[hi, n_hi] = v
+            wts[hi, n_hi] = wt
+            below = v < p
+            above = v > p
+            n_lo += np.int64(below)
+            n_hi += np.int64(above)
+            w_lo += wt * np.float32(below)
+            w_eq += wt * np.float32(not (below or above))
+        if w_lo >= target:
+            src, m = lo, n_lo
+        elif w_lo + w_eq >= target or n_hi == 0:  # the second: rounding left target out of reach
             return p
         else:
-            target -= w_lt + w_eq
-            lo = gt
+            target -= w_lo + w_eq
+            src, m = hi, n_hi
+        p = vals[src, m // 2]
 
 
 def _edges(d: np.ndarray, radius: int, min_step: float, band: int = 128) -> np.ndarray:
