@@ -8,6 +8,8 @@ Disparity ``d = x_L - x_R`` px at input resolution; a left-referenced map's matc
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 import torch
@@ -88,9 +90,10 @@ def fill_inconsistent(
     the right side of the left view and the left side of the right view (:mod:`.borders`): a
     match there fails the check."""
     check_median_ksize(median_ksize)
-    spk = (speckle_window, speckle_range)
-    ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~speckle_mask(d_left, *spk)
-    ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~speckle_mask(d_right, *spk)
+    with ThreadPoolExecutor(2) as pool:  # OpenCV's speckle filter is one thread; it drops the GIL
+        spk_l, spk_r = pool.map(lambda d: speckle_mask(d, speckle_window, speckle_range), (d_left, d_right))
+    ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~spk_l
+    ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~spk_r
     ok = torch.stack([ok_l, ok_r])
     filled = fill_background_torch(torch.stack([d_left, d_right]), ok)
     if median_ksize > 1:

@@ -62,7 +62,46 @@ def _lookup_error(d_ref: np.ndarray, d_other: np.ndarray, sign: float) -> np.nda
 
     The lookup falls back to the nearest sample when one of the two bracketing samples is NaN
     (so a valid pixel beside an invalid one can still be checked) and is inf out of the image.
+    Compiled (:func:`_lookup_error_kernel`, one pass in float64); :func:`_lookup_error_numpy` is
+    its reference, with the same result.
     """
+    both32 = d_ref.dtype == np.float32 and d_other.dtype == np.float32
+    dtype = np.float32 if both32 else np.float64  # float64 maps (ground truth) keep their digits
+    ref = np.ascontiguousarray(d_ref, dtype=dtype)
+    other = np.ascontiguousarray(d_other, dtype=dtype)
+    out = np.empty(ref.shape, np.float32)
+    _lookup_error_kernel(ref, other, float(sign), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _lookup_error_kernel(ref, other, sign, out):
+    """:func:`_lookup_error_numpy` pixel by pixel into ``out`` (the same float64 steps)."""
+    h, w = ref.shape
+    for y in range(h):
+        for x in range(w):
+            r = np.float64(ref[y, x])
+            xs = x + sign * r
+            if not (np.isfinite(xs) and xs >= -0.5 and xs <= w - 0.5):
+                out[y, x] = np.inf
+                continue
+            xq = min(max(xs, 0.0), w - 1.0)
+            x0 = np.int64(np.floor(xq))
+            x1 = min(x0 + 1, w - 1)
+            a = xq - x0
+            v0 = np.float64(other[y, x0])
+            v1 = np.float64(other[y, x1])
+            val = (1.0 - a) * v0 + a * v1
+            if not np.isfinite(val):
+                val = v0 if a < 0.5 else v1
+                if not np.isfinite(val):
+                    val = v1 if a < 0.5 else v0
+            err = abs(r - val)
+            out[y, x] = err if np.isfinite(err) else np.inf
+
+
+def _lookup_error_numpy(d_ref: np.ndarray, d_other: np.ndarray, sign: float) -> np.ndarray:
+    """:func:`_lookup_error` in whole-array numpy steps (the reference of the compiled one)."""
     h, w = d_ref.shape
     ref = d_ref.astype(np.float64)
     other = d_other.astype(np.float64)

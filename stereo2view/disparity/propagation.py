@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from .postprocess import lr_check
-from .propagation_kernel import block_match_kernel, choose_kernel
+from .propagation_kernel import block_match_kernel, census_kernel, choose_kernel
 
 
 def channel_mean(img: np.ndarray) -> np.ndarray:
@@ -107,7 +107,18 @@ MATCH_MAX_CANDIDATES = 256
 def census(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
     """``(H, W)`` image -> ``(H, W)`` int32 census signatures: bit ``k`` set where the ``k``-th
     neighbour of the ``(2r+1)^2`` window (centre excluded, row-major) is brighter than the centre.
-    Borders replicate."""
+    Borders replicate. Compiled (:func:`.propagation_kernel.census_kernel`); :func:`_census_numpy`
+    is its reference."""
+    if (2 * radius + 1) ** 2 - 1 > 31:
+        raise ValueError(f"census radius {radius} needs more than 31 bits")
+    g = np.ascontiguousarray(grey, dtype=np.float32)
+    out = np.empty(g.shape, np.int32)
+    census_kernel(np.pad(g, radius, mode="edge"), radius, out)
+    return out
+
+
+def _census_numpy(grey: np.ndarray, radius: int = CENSUS_RADIUS) -> np.ndarray:
+    """:func:`census` in whole-image numpy passes, one per bit (the compiled one's reference)."""
     g = np.ascontiguousarray(grey, dtype=np.float32)
     h, w = g.shape
     p = np.pad(g, radius, mode="edge")

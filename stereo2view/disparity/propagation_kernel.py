@@ -20,6 +20,9 @@ Block matching (:func:`block_match_kernel`): bit for bit ``propagation._block_ma
 the same running box sums over a ring of cost rows per candidate disparity; in whole px or, given
 the other view's second phase (half a pixel to the left), in half px.
 
+Census (:func:`census_kernel`): bit for bit ``propagation._census_numpy``, one row at a time
+(every neighbour's comparison along the row, vectorised) instead of one whole-image pass per bit.
+
 The kernels run on the calling thread and release the GIL: the two views run side by side.
 Bit counts use LLVM's ``ctpop`` (one ``popcnt`` instruction where the CPU has it; numba does not
 turn the portable bit trick into it). Inner loops index with unsigned integers (or slices that
@@ -36,7 +39,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["block_match_kernel", "choose_kernel"]
+__all__ = ["block_match_kernel", "census_kernel", "choose_kernel"]
 
 
 @intrinsic
@@ -273,3 +276,25 @@ def block_match_kernel(ref, others, umin, umax, window, outside):
                 a[u] = d if b < c else a[u]
                 best[u] = min(b, c)
     return arg
+
+
+@njit(cache=True, nogil=True)
+def census_kernel(padded, radius, out):
+    """``out`` ``(H, W)`` int32: bit ``k`` set where the ``k``-th neighbour of the ``(2r+1)^2``
+    window (centre excluded, row-major) is brighter than the centre; ``padded`` the float32 image
+    with ``radius`` px of border on every side."""
+    h, w = out.shape
+    r = radius
+    for y in range(h):
+        row = out[y]
+        row[:] = 0
+        centre = padded[y + r, r : r + w]
+        bit = 0
+        for dy in range(2 * r + 1):
+            for dx in range(2 * r + 1):
+                if dy == r and dx == r:
+                    continue
+                nb = padded[y + dy, dx : dx + w]
+                for x in range(w):
+                    row[x] |= np.int32(nb[x] > centre[x]) << bit
+                bit += 1

@@ -42,6 +42,28 @@ def test_lr_check_subpixel_lookup_is_linear():
     assert vl[0, 4] and not vl[0, 3]
 
 
+def test_the_compiled_lookup_equals_its_numpy_reference():
+    """Random maps with NaN, +-inf, half-pixel ties and positions out of the image, both signs."""
+    from stereo2view.disparity.postprocess import _lookup_error, _lookup_error_numpy
+
+    rng = np.random.default_rng(0)
+    for trial in range(12):
+        h, w = rng.integers(1, 30, 2)
+        a, b = (rng.uniform(-w, w, (h, w)).astype(np.float32) for _ in range(2))
+        if trial % 2:
+            a, b = np.round(a * 2) / 2, np.round(b)
+        for m in (a, b):
+            m[rng.uniform(size=m.shape) < 0.2] = np.nan
+            m[rng.uniform(size=m.shape) < 0.03] = np.inf
+            m[rng.uniform(size=m.shape) < 0.03] = -np.inf
+        for sign in (-1.0, 1.0):
+            with np.errstate(invalid="ignore"):
+                ref = _lookup_error_numpy(a, b, sign)
+            np.testing.assert_array_equal(_lookup_error(a, b, sign), ref)
+    a64 = np.array([[0.1 + 1e-12, 1.3, 2.7]])  # float64 maps keep their digits
+    np.testing.assert_array_equal(_lookup_error(a64, a64, -1.0), _lookup_error_numpy(a64, a64, -1.0))
+
+
 def test_lr_check_rejects_bad_input():
     with pytest.raises(ValueError):
         lr_check(np.zeros((2, 3), np.float32), np.zeros((2, 4), np.float32))

@@ -53,6 +53,20 @@ def test_census_bits():
     assert bin(int(census(img)[2, 2])).count("1") == N_BITS == 24  # every neighbour brighter
 
 
+def test_the_compiled_census_equals_its_numpy_reference():
+    """Ties (an image in eighths), NaN, borders and images narrower than the window."""
+    from stereo2view.disparity.propagation import _census_numpy
+
+    rng = np.random.default_rng(5)
+    for radius in (1, 2):
+        for shape in ((1, 1), (5, 2), (3, 7), (40, 33)):
+            g = np.round(rng.uniform(0, 1, shape) * 8).astype(np.float32) / 8
+            g[rng.uniform(size=shape) < 0.1] = np.nan
+            np.testing.assert_array_equal(census(g, radius), _census_numpy(g, radius))
+    with pytest.raises(ValueError, match="31 bits"):
+        census(np.zeros((4, 4), np.float32), 3)
+
+
 def test_fattened_edges_are_repaired_in_both_views():
     left, right, gt_l, gt_r = _scene()
     fat_l, fat_r = gt_l.copy(), gt_r.copy()
