@@ -112,6 +112,20 @@ def _inputs(b=2, h=16, w=24, shift=0.0, seed=0):
     )
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_the_blocked_layout_change_copies_exactly(dtype):
+    """Channels-last bands (and plain ones) into the rows of an NCHW float32 tensor, blocks that
+    do not divide the pixel count."""
+    from stereo2view.disparity.model.completion import _copy_to_nchw
+
+    src = torch.randn(2, 36, 9, 13).to(dtype)
+    for band in (src.contiguous(memory_format=torch.channels_last), src):
+        out = torch.zeros(2, 36, 12, 13)
+        _copy_to_nchw(out[:, :, 2:11], band, block=7)
+        torch.testing.assert_close(out[:, :, 2:11], src.float(), rtol=0, atol=0)
+        assert not out[:, :, :2].any() and not out[:, :, 11:].any()
+
+
 def test_untrained_completion_reproduces_the_filled_map():
     net = CompletionNet().eval()
     inp = _inputs()

@@ -137,6 +137,21 @@ def _up2(x: torch.Tensor) -> torch.Tensor:
     return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
 
 
+def _copy_to_nchw(dst: torch.Tensor, src: torch.Tensor, block: int = 4096) -> None:
+    """``dst[...] = src`` for an NCHW ``dst`` (rows of a contiguous tensor); a channels-last
+    ``src`` is moved as 2-D transposes of ``block`` pixels at a time, which stay in cache (3x
+    faster than torch's one whole-band layout change, 36 channels at 1080p)."""
+    if src.is_contiguous() or not src.is_contiguous(memory_format=torch.channels_last):
+        dst.copy_(src)
+        return
+    c = src.shape[1]
+    for i in range(src.shape[0]):
+        pixels = src[i].permute(1, 2, 0).reshape(-1, c)  # (rows * W, C): a view, no copy
+        planes = dst[i].view(c, -1)
+        for j in range(0, pixels.shape[0], block):
+            planes[:, j : j + block].copy_(pixels[j : j + block].t())
+
+
 class _Decoder(nn.Module):
     def __init__(self, cin: int, cskip: int, cout: int, res: bool = True) -> None:
         super().__init__()
@@ -269,7 +284,7 @@ class CompletionNet(nn.Module):
         for y0, y1 in _row_bands(h, UPWEIGHT_BANDS):
             a = max(0, y0 - halo)
             band = conv(x2[:, :, a : min(h, y1 + halo)])  # its own border rows read zeros: dropped
-            out[:, :, y0:y1] = band[:, :, y0 - a : y1 - a]
+            _copy_to_nchw(out[:, :, y0:y1], band[:, :, y0 - a : y1 - a])
         return out
 
     def _refine(
