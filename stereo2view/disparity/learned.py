@@ -79,10 +79,7 @@ def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
     return F.pad(t, (0, pw, 0, ph), mode="replicate") if ph or pw else t
 
 
-@register_backend(
-    "semidense",
-    "learned semi-dense stage: features + correlation, LR-checked, filled from the background side",
-)
+@register_backend("semidense")
 class SemiDenseBackend:
     """Stage-1 model over any signed range ``[dmin, dmax]`` given at run time.
 
@@ -198,10 +195,7 @@ def row_strips(height: int, max_rows: int, overlap: int) -> list[tuple[int, int]
     return [(y, y + max_rows) for y in starts]
 
 
-@register_backend(
-    "learned",
-    "the full learned model: semi-dense stage, then completion and refinement (dense maps of both views)",
-)
+@register_backend("learned")
 class LearnedBackend:
     """Semi-dense stage + completion/refinement (``FullNet``) over any signed range at run time.
 

@@ -54,7 +54,7 @@ SPECKLE_WINDOW = 100  # px: smaller regions that stand out are speckles (the lea
 SPECKLE_RANGE = 2  # px: the largest step inside a speckle region
 
 
-@register_backend("sgbm", "OpenCV semi-global block matching (classical)")
+@register_backend("sgbm")
 class SGBMBackend:
     """OpenCV StereoSGBM with signed-range support, left-right check and background filling.
 

@@ -19,11 +19,7 @@ from .sgbm import SGBMBackend
 __all__ = ["SgbmCompletedBackend"]
 
 
-@register_backend(
-    "sgbm-complete",
-    "sgbm's left-right-checked map completed and refined by the learned "
-    "completion network (stage-1 features as image context)",
-)
+@register_backend("sgbm-complete")
 class SgbmCompletedBackend(LearnedBackend):
     """The completion network's input contract is "any semi-dense map + mask + confidence +
     image": here the semi-dense map, mask and confidence come from sgbm, sampled at the feature
