@@ -20,19 +20,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
+from _backends import stage1_outputs
 
 import stereo2view
 import stereo2view.disparity.learned as learned_module
 from stereo2view.disparity.base import create_backend
-from stereo2view.disparity.learned import _to_tensor
-from stereo2view.disparity.model.semidense import candidate_range
 from stereo2view.heap import retain_freed_memory
 from stereo2view.types import DisparityRange
 
@@ -83,15 +81,10 @@ def main() -> None:
         for name, fn in originals.items():
             setattr(learned_module, name, fn)
     seconds = {part: _best(lambda c=captured[part]: c[0](*c[1], **c[2]), a.repeat) for part in PARTS}
-    net = be.net
-    lt, rt = _to_tensor(pair.left, net.divisor), _to_tensor(pair.right, net.divisor)
-    kmin, kmax = candidate_range(drange.dmin, drange.dmax)
     with torch.inference_mode():
-        fl, fr = (net.stage1._extract_fused(t).float() for t in (lt, rt))
-        reg_l, reg_r = net.stage1.regress_features(fl, fr, kmin, kmax, math.ceil(pair.width / 4))
-        seconds["completion"] = _best(
-            lambda: net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=True), a.repeat
-        )
+        inputs = stage1_outputs(be.net, pair, drange)
+        complete = be.net.complete
+        seconds["completion"] = _best(lambda: complete(*inputs, with_scales=False, fused=True), a.repeat)
     out = {"package": str(Path(stereo2view.__file__).parent), "threads": a.threads, "seconds": seconds}
     text = json.dumps(out, indent=2)
     print(text)

@@ -41,18 +41,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import torch
+from _backends import stage1_outputs
 from torch.utils.flop_counter import FlopCounterMode
 
 from stereo2view.config import load_preset
 from stereo2view.disparity.base import create_backend
-from stereo2view.disparity.learned import _to_tensor
 from stereo2view.disparity.model.semidense import candidate_range, upsample_to_input
 from stereo2view.disparity.propagation import channel_mean, propagate_views
 from stereo2view.disparity.vertical import fit_row_offset
@@ -120,11 +119,9 @@ def main() -> None:
     net = be.net
     s1 = net.stage1
     be.estimate(pair, drange)  # warm-up (oneDNN primitives)
-    lt, rt = _to_tensor(pair.left, net.divisor), _to_tensor(pair.right, net.divisor)
     kmin, kmax = candidate_range(drange.dmin, drange.dmax)
     with torch.inference_mode():
-        fl, fr = s1._extract_fused(lt).float(), s1._extract_fused(rt).float()
-        reg_l, reg_r = s1.regress_features(fl, fr, kmin, kmax, math.ceil(w / 4))
+        lt, rt, fl, fr, reg_l, reg_r = stage1_outputs(net, pair, drange)
 
         def complete():
             return net.complete(lt, rt, fl, fr, reg_l, reg_r, with_scales=False, fused=True)
