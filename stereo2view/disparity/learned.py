@@ -73,7 +73,10 @@ EDGE_STEP = 2.0
 def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
     """``(H, W, 3)`` float32 -> ``(1, 3, Hp, Wp)`` clipped to [0, 1] (NaN as 0, as sgbm reads it),
     padded right/bottom by replication."""
-    t = torch.from_numpy(np.nan_to_num(np.clip(img, 0.0, 1.0), copy=False, nan=0.0)).permute(2, 0, 1)[None]
+    # fmax/fmin, not clip + nan_to_num: NaN -> 0 and +-inf -> 1/0 in two passes (1080p: 26 -> 10 ms)
+    clipped = np.fmax(img, np.float32(0.0))
+    np.fmin(clipped, np.float32(1.0), out=clipped)
+    t = torch.from_numpy(clipped).permute(2, 0, 1)[None]
     h, w = t.shape[-2:]
     ph, pw = (-h) % divisor, (-w) % divisor
     return F.pad(t, (0, pw, 0, ph), mode="replicate") if ph or pw else t

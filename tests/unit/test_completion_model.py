@@ -354,3 +354,40 @@ def test_consumed_inputs_are_mirrored_in_place_with_the_same_maps():
     assert (
         torch.equal(lt, left.flip(-1)) and torch.equal(rt, right.flip(-1)) and torch.equal(fr2, fr.flip(-1))
     )
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="oneDNN fusion needs mkldnn")
+def test_the_fused_copy_runs_convolution_and_activation_as_one_primitive(monkeypatch):
+    """The copies' conv + leaky ReLU and residual sums run fused (oneDNN post-ops), the
+    refinement's first layer as it is (``_refine`` reads it as conv, bn, act), and the fused
+    layers compute what the unfused folded ones do."""
+    import stereo2view.disparity.model.features as features
+
+    torch.manual_seed(0)
+    net = CompletionNet().eval()
+    with torch.no_grad():
+        _perturb(net, batch_norm=True)
+    fast = features.fused_copy(net, torch.float32, keep=("dec2",))
+    kinds = {type(m) for m in fast.modules()}
+    assert features.ConvLeaky in kinds and features.FusedResBlock in kinds
+    assert not any(isinstance(m, features.ConvLeaky) for m in fast.dec2.modules())  # kept
+    monkeypatch.setattr(features, "_onednn_fusion_available", lambda: False)
+    plain = features.fused_copy(net, torch.float32)
+    assert not any(isinstance(m, features.ConvLeaky) for m in plain.modules())
+    x = torch.randn(1, 32, 12, 16).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        assert isinstance(fast.enc4[1], features.FusedResBlock)
+        assert torch.allclose(fast.enc4[1](x), plain.enc4[1](x), atol=1e-5)  # conv, act, conv + sum, act
+        x48 = torch.randn(1, 48, 12, 16).contiguous(memory_format=torch.channels_last)
+        assert torch.allclose(fast.dec4.reduce(x48), plain.dec4.reduce(x48), atol=1e-5)  # 1x1 conv + act
+        e8 = fast.enc8(x)  # stride 2, then residual blocks
+        assert e8.is_contiguous(memory_format=torch.channels_last)
+        assert torch.allclose(e8, plain.enc8(x), atol=1e-4)
+
+
+def test_the_refinement_layer_read_as_conv_bn_act_is_not_fused():
+    torch.manual_seed(0)
+    net = CompletionNet(refine=8).eval()
+    net.freeze_for_inference(torch.float32)
+    first = net._fast.ref_feat[1]
+    assert isinstance(first, torch.nn.Sequential) and isinstance(first[0], torch.nn.Conv2d)

@@ -172,3 +172,25 @@ def test_reliability_ignores_candidates_far_from_the_peak():
     assert t.log_prob is not None and t.log_prob.shape == wide.shape
     (t.reliability.sum() + t.disp.sum()).backward()
     assert wide.grad is not None and torch.isfinite(wide.grad).all()
+
+
+@pytest.mark.parametrize(("kmin", "kmax", "valid_width"), [(-6, 5, None), (2, 9, 30), (-9, -3, 26)])
+def test_the_compiled_regression_equals_the_cost_volume_path(kmin, kmax, valid_width):
+    """The CPU kernel (no cost volume) against the torch path, both views, a batch of two, ranges
+    of either sign, padding columns and pixels with no candidate inside the image."""
+    g = torch.Generator().manual_seed(3)
+    fl = F.normalize(torch.randn(2, 16, 5, 32, generator=g), dim=1)
+    fr = F.normalize(torch.randn(2, 16, 5, 32, generator=g), dim=1)
+    fl = fl.contiguous(memory_format=torch.channels_last)  # as the fused copy hands them over
+    net = SemiDenseNet()
+    with torch.inference_mode():
+        ref = net.regress_features(fl, fr, kmin, kmax, valid_width, engine="torch")
+        out = net.regress_features(fl, fr, kmin, kmax, valid_width)
+    for a, b in zip(ref, out, strict=True):
+        assert b.disp.shape == a.disp.shape == (2, 5, 32)
+        assert torch.allclose(b.disp, a.disp, atol=1e-4)
+        assert torch.allclose(b.reliability, a.reliability, atol=1e-5)
+    if kmin == -9:  # right-reference columns whose every match is past the valid width: 0 and 0
+        assert (out[1].reliability == 0).any()
+    with pytest.raises(ValueError, match="engine"):
+        net.regress_features(fl, fr, kmin, kmax, engine="numba")

@@ -245,7 +245,8 @@ class CompletionNet(nn.Module):
         runs (:func:`.features.fused_copy`); call again after changing the weights."""
         self.__dict__.pop("_fast", None)  # not copied into the new copy
         # Held outside the module tree: not in state_dict(), not copied by a later freeze.
-        object.__setattr__(self, "_fast", fused_copy(self, dtype))
+        # The refinement's first layer is read as (conv, bn, act) by ``_refine``: not fused.
+        object.__setattr__(self, "_fast", fused_copy(self, dtype, keep=("ref_feat",)))
 
     def _body(self, stack: list[torch.Tensor], img: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The learned layers: residuals at 1/32 .. 1/2 (float32) and the 1/2-scale features (the

@@ -30,14 +30,18 @@ def conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, act: bool = True) 
     return nn.Sequential(*layers)
 
 
-def fused_copy(module: nn.Module, dtype: torch.dtype = torch.bfloat16) -> nn.Module:
+def fused_copy(
+    module: nn.Module, dtype: torch.dtype = torch.bfloat16, keep: tuple[str, ...] = ()
+) -> nn.Module:
     """An eval-mode copy of ``module`` with every ``Sequential(Conv2d, BatchNorm2d, ...)`` folded
     into one convolution, channels-last, in ``dtype``: bfloat16 on CPUs that compute it
     (AMX/AVX512-BF16), float32 elsewhere (:mod:`.precision`). The folded weights pass through
     bfloat16 in either, so the float32 copy holds the bf16 copy's weights exactly and the two
     differ only in the rounding of activations (the nets trained under bf16 autocast; with
-    unrounded float32 weights the dev views scored 35.72 dB against 35.85). The copy's
-    ``channels_last`` attribute is ``True``."""
+    unrounded float32 weights the dev views scored 35.72 dB against 35.85). Where oneDNN runs
+    the convolutions, each convolution followed by its activation, and each residual block's
+    second convolution with its sum, run as one primitive (:func:`fuse_pointwise`; submodules
+    named in ``keep`` stay as they are). The copy's ``channels_last`` attribute is ``True``."""
     import copy
 
     from torch.nn.utils.fusion import fuse_conv_bn_eval
@@ -54,7 +58,99 @@ def fused_copy(module: nn.Module, dtype: torch.dtype = torch.bfloat16) -> nn.Mod
             mod[1] = nn.Identity()
     fast = fast.to(dtype=torch.bfloat16)  # type: ignore[call-overload]
     setattr(fast, "channels_last", True)  # noqa: B010 - a plain attribute, not a module
-    return fast.to(dtype=dtype, memory_format=torch.channels_last)  # type: ignore[call-overload]
+    fast = fast.to(dtype=dtype, memory_format=torch.channels_last)  # type: ignore[call-overload]
+    if _onednn_fusion_available():
+        fuse_pointwise(fast, keep)
+    return fast
+
+
+def _onednn_fusion_available() -> bool:
+    ops = getattr(torch.ops, "mkldnn", None)
+    return bool(torch.backends.mkldnn.is_available()) and hasattr(ops, "_convolution_pointwise")
+
+
+def _conv_args(conv: nn.Conv2d) -> tuple[list[int], list[int], list[int], int]:
+    if not isinstance(conv.padding, tuple):
+        raise ValueError(f"padding {conv.padding!r}: only explicit padding is fused")
+    return list(conv.padding), list(conv.stride), list(conv.dilation), conv.groups
+
+
+class ConvLeaky(nn.Module):
+    """A (folded) convolution and its leaky ReLU as one oneDNN primitive: the activation is
+    applied before the output is written (and, in bf16, before it is rounded)."""
+
+    def __init__(self, conv: nn.Conv2d, slope: float) -> None:
+        super().__init__()
+        self.conv = conv
+        self.slope = slope
+        self.args = _conv_args(conv)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pad, stride, dil, groups = self.args
+        return torch.ops.mkldnn._convolution_pointwise(
+            x, self.conv.weight, self.conv.bias, pad, stride, dil, groups, "leaky_relu", [self.slope], ""
+        )
+
+
+class FusedResBlock(nn.Module):
+    """:class:`ResBlock` with its first convolution fused with the activation and its second
+    with the residual sum (one primitive each); the last activation runs in place."""
+
+    def __init__(self, block: ResBlock) -> None:
+        super().__init__()
+        first: nn.Sequential = block.body[0]  # type: ignore[assignment]  # conv, identity, act
+        second: nn.Sequential = block.body[1]  # type: ignore[assignment]  # conv, identity
+        self.first = ConvLeaky(first[0], float(first[2].negative_slope))  # type: ignore[arg-type]
+        self.second: nn.Conv2d = second[0]  # type: ignore[assignment]
+        self.args = _conv_args(self.second)
+        self.slope = float(block.act.negative_slope)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        pad, stride, dil, groups = self.args
+        conv = self.second
+        y = torch.ops.mkldnn._convolution_pointwise.binary(
+            self.first(x), x, conv.weight, conv.bias, pad, stride, dil, groups, "add", None, None, [], None
+        )
+        return F.leaky_relu_(y, self.slope)
+
+
+def _is_conv_act(m: nn.Module) -> bool:
+    return (
+        isinstance(m, nn.Sequential)
+        and len(m) == 3
+        and isinstance(m[0], nn.Conv2d)
+        and isinstance(m[1], nn.Identity)
+        and isinstance(m[2], nn.LeakyReLU)
+    )
+
+
+def _is_folded_res_block(m: nn.Module) -> bool:
+    if not isinstance(m, ResBlock) or not isinstance(m.act, nn.LeakyReLU):
+        return False
+    first, second = m.body[0], m.body[1]
+    return (
+        _is_conv_act(first)
+        and isinstance(second, nn.Sequential)
+        and len(second) == 2
+        and isinstance(second[0], nn.Conv2d)
+        and isinstance(second[1], nn.Identity)
+    )
+
+
+def fuse_pointwise(module: nn.Module, keep: tuple[str, ...] = (), prefix: str = "") -> None:
+    """In place, on a folded inference copy (:func:`fused_copy`): every ``Sequential(Conv2d,
+    Identity, LeakyReLU)`` becomes a :class:`ConvLeaky` and every :class:`ResBlock` a
+    :class:`FusedResBlock`, except under the submodules named in ``keep`` (dotted names)."""
+    for name, child in list(module.named_children()):
+        full = prefix + name
+        if full in keep:
+            continue
+        if _is_folded_res_block(child):
+            setattr(module, name, FusedResBlock(child))  # type: ignore[arg-type]
+        elif _is_conv_act(child):
+            setattr(module, name, ConvLeaky(child[0], float(child[2].negative_slope)))  # type: ignore[index,arg-type]
+        else:
+            fuse_pointwise(child, keep, full + ".")
 
 
 class ResBlock(nn.Module):

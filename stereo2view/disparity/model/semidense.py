@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -225,9 +226,18 @@ class SemiDenseNet(nn.Module):
         kmax: int,
         valid_width: int | None = None,
         max_chunk_bytes: int = 64 << 20,
+        engine: str = "auto",
     ) -> tuple[Regression, Regression]:
-        """Left- and right-referenced regressions from float32 features ``(B, C, h, w)``, the
-        cost volume built and dropped in row chunks of at most ``max_chunk_bytes``."""
+        """Left- and right-referenced regressions from float32 features ``(B, C, h, w)``.
+
+        On the CPU (``engine="auto"``) the compiled kernel (:mod:`.regress_kernel`) computes each
+        pixel's costs and regression without a cost volume, the two views side by side; the torch
+        path (``engine="torch"``, and elsewhere) builds and drops the cost volume in row chunks of
+        at most ``max_chunk_bytes``. Both give the same values to float32 rounding."""
+        if engine not in ("auto", "torch"):
+            raise ValueError(f"engine must be 'auto' or 'torch', got {engine!r}")
+        if engine == "auto" and fl.device.type == "cpu":
+            return _regress_compiled(fl, fr, kmin, kmax, float(self.log_scale.exp()), valid_width)
         b, _, h, w = fl.shape
         d = kmax - kmin + 1
         rows = max(1, int(max_chunk_bytes // (b * w * d * 4 * 6)))  # ~6 live (B, D, rows, w) buffers
@@ -246,6 +256,38 @@ class SemiDenseNet(nn.Module):
             )
 
         return cat(outs_l), cat(outs_r)
+
+
+def _regress_compiled(
+    fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale: float, valid_width: int | None
+) -> tuple[Regression, Regression]:
+    """:meth:`SemiDenseNet.regress_features` by :func:`.regress_kernel.regress_kernel`, the left
+    and right reference views on two threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .regress_kernel import regress_kernel
+
+    b, _, h, w = fl.shape
+    vw = w if valid_width is None else valid_width
+    # (B, h, w, C) views: free for the fused copy's channels-last features, one copy otherwise.
+    a_l, a_r = (t.float().permute(0, 2, 3, 1).contiguous().numpy() for t in (fl, fr))
+    disp = np.empty((2, b, h, w), np.float32)
+    rel = np.empty((2, b, h, w), np.float32)
+
+    def run(view: int, i: int) -> None:
+        ref, oth, step = (a_l, a_r, -1) if view == 0 else (a_r, a_l, 1)
+        out = disp[view, i], rel[view, i]
+        regress_kernel(ref[i], oth[i], kmin, kmax, step, scale, vw, RELIABILITY_WINDOW, *out)
+
+    jobs = [(v, i) for i in range(b) for v in (0, 1)]
+    if len(jobs) == 1 or torch.get_num_threads() < 2:
+        for job in jobs:
+            run(*job)
+    else:
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(lambda job: run(*job), jobs))
+    d_t, r_t = torch.from_numpy(disp), torch.from_numpy(rel)
+    return Regression(d_t[0], r_t[0]), Regression(d_t[1], r_t[1])
 
 
 def upsample_to_input(reg: Regression, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
