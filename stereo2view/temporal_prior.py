@@ -23,6 +23,7 @@ right-referenced, both on the new frame's pixels.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -119,8 +120,8 @@ class PriorChain:
             if self._dis is None:
                 self._dis = new_flow_estimator()
             flow = flow_to_previous(self._dis, g_l, g_l0)
-        maps = []
-        for g0, g, d0 in ((g_l0, g_l, d_l0), (g_r0, g_r, d_r0)):
+
+        def carried(g0: np.ndarray, g: np.ndarray, d0: np.ndarray) -> np.ndarray:
             if flow is None:
                 g_f, d_f = g0, d0.copy()
             else:
@@ -135,6 +136,13 @@ class PriorChain:
                 cv2.copyTo(d0, unmoved, d_f)
             changed = intensity_change(g_f, g, blur=0.0) > self.change
             d_f[changed] = np.nan
-            maps.append(d_f)
+            return d_f
+
+        # The two maps side by side: OpenCV's calls release the GIL, and most of them run on one
+        # thread at this size.
+        with ThreadPoolExecutor(2) as pool:
+            right = pool.submit(carried, g_r0, g_r, d_r0)
+            left = carried(g_l0, g_l, d_l0)
+            maps = (left, right.result())
         self._prev = None  # handed on: not held while the frame is estimated (peak memory)
         return TemporalPrior(maps[0], maps[1])
