@@ -94,10 +94,7 @@ def robust_stats(d: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, to
             continue
         if v.numel() > 65536:  # a strided subsample is plenty for three quantiles
             v = v[:: v.numel() // 65536]
-        if v.device.type == "cpu" and not v.requires_grad:  # numpy selects, torch sorts (7 -> 1 ms)
-            q = torch.from_numpy(np.quantile(v.float().numpy(), (0.1, 0.5, 0.9)).astype(np.float32))
-        else:
-            q = torch.quantile(v.float(), v.new_tensor([0.1, 0.5, 0.9]).float())
+        q = torch.quantile(v.float(), v.new_tensor([0.1, 0.5, 0.9]).float())
         centres.append(q[1].to(d.dtype))
         spreads.append((q[2] - q[0]).clamp_min(MIN_SPREAD).to(d.dtype))
     return torch.stack(centres), torch.stack(spreads)
