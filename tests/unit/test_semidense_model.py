@@ -194,3 +194,30 @@ def test_the_compiled_regression_equals_the_cost_volume_path(kmin, kmax, valid_w
         assert (out[1].reliability == 0).any()
     with pytest.raises(ValueError, match="engine"):
         net.regress_features(fl, fr, kmin, kmax, engine="numba")
+
+
+@pytest.mark.parametrize(("r", "k"), [(2, 3), (4, 3), (2, 1)])
+def test_a_convolution_after_pixel_unshuffle_folds_into_one_on_the_full_image(r, k):
+    from stereo2view.disparity.model.features import unshuffled_conv
+
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(3 * r * r, 8, k, padding=k // 2)
+    x = torch.randn(1, 3, 8 * r, 12 * r)  # odd content at the borders: the padding must agree
+    with torch.no_grad():
+        ref = conv(F.pixel_unshuffle(x, r))
+        out = unshuffled_conv(conv, r)(x.contiguous(memory_format=torch.channels_last))
+    assert out.shape == ref.shape
+    assert torch.allclose(out, ref, atol=1e-5)
+    with pytest.raises(ValueError):
+        unshuffled_conv(torch.nn.Conv2d(3 * r * r, 8, 3, stride=2, padding=1), r)
+
+
+def test_the_fused_feature_stem_reads_the_image_without_unshuffling_it():
+    net, left, _ = _folding_case()
+    net.freeze_for_inference(torch.float32)
+    stem = net._fast.stem
+    assert isinstance(stem[0], torch.nn.Identity) and stem[1].conv.stride == (4, 4)
+    with torch.no_grad():
+        fast = net._extract_fused(left)
+        ref = net.extract(left)
+    assert torch.allclose(fast, ref, atol=2e-2)  # bf16-rounded weights only

@@ -137,10 +137,47 @@ def _is_folded_res_block(m: nn.Module) -> bool:
     )
 
 
+def unshuffled_conv(conv: nn.Conv2d, r: int) -> nn.Conv2d:
+    """The convolution on the full-resolution input that equals ``conv`` after
+    ``PixelUnshuffle(r)``: kernel ``k r``, stride ``r``, padding ``p r`` (``conv``: stride 1,
+    padding ``p``, no dilation or groups). Unshuffled channel ``c r^2 + i r + j`` is pixel
+    ``(i, j)`` of each ``r x r`` block of channel ``c``, so its tap ``(dy, dx)`` is the full
+    kernel's tap ``(dy r + i, dx r + j)``. The zero padding of the unshuffled input is the zero
+    padding of ``p r`` rows and columns of the full one, so the two agree everywhere."""
+    k, p = conv.kernel_size[0], conv.padding
+    if conv.kernel_size != (k, k) or conv.stride != (1, 1) or conv.dilation != (1, 1) or conv.groups != 1:
+        raise ValueError("only square stride-1 convolutions fold into the unshuffle")
+    if not isinstance(p, tuple) or p != (k // 2, k // 2) or conv.in_channels % (r * r):
+        raise ValueError("only 'same'-padded convolutions of unshuffled channels fold")
+    cin, cout = conv.in_channels // (r * r), conv.out_channels
+    w = conv.weight.detach().float().view(cout, cin, r, r, k, k).permute(0, 1, 4, 2, 5, 3)
+    out = nn.Conv2d(cin, cout, k * r, stride=r, padding=p[0] * r, bias=conv.bias is not None)
+    out = out.to(dtype=conv.weight.dtype)
+    with torch.no_grad():
+        out.weight.copy_(w.reshape(cout, cin, k * r, k * r))
+        if conv.bias is not None:
+            out.bias.copy_(conv.bias)  # type: ignore[union-attr]
+    return out.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+
+
+def _fold_unshuffle(seq: nn.Module) -> None:
+    """``Sequential(PixelUnshuffle(r), ConvLeaky, ...)`` -> ``(Identity, ConvLeaky on the full
+    resolution, ...)``, in place: the layout change is never made (1080p, the feature stem: 8.8
+    -> 4.2 ms a view in bf16)."""
+    if not (isinstance(seq, nn.Sequential) and len(seq) >= 2):
+        return
+    first, second = seq[0], seq[1]
+    if isinstance(first, nn.PixelUnshuffle) and isinstance(second, ConvLeaky):
+        seq[1] = ConvLeaky(unshuffled_conv(second.conv, int(first.downscale_factor)), second.slope)
+        seq[0] = nn.Identity()
+
+
 def fuse_pointwise(module: nn.Module, keep: tuple[str, ...] = (), prefix: str = "") -> None:
     """In place, on a folded inference copy (:func:`fused_copy`): every ``Sequential(Conv2d,
-    Identity, LeakyReLU)`` becomes a :class:`ConvLeaky` and every :class:`ResBlock` a
-    :class:`FusedResBlock`, except under the submodules named in ``keep`` (dotted names)."""
+    Identity, LeakyReLU)`` becomes a :class:`ConvLeaky`, every :class:`ResBlock` a
+    :class:`FusedResBlock` and a ``PixelUnshuffle`` before a :class:`ConvLeaky` part of its
+    convolution (:func:`unshuffled_conv`), except under the submodules named in ``keep`` (dotted
+    names)."""
     for name, child in list(module.named_children()):
         full = prefix + name
         if full in keep:
@@ -151,6 +188,7 @@ def fuse_pointwise(module: nn.Module, keep: tuple[str, ...] = (), prefix: str = 
             setattr(module, name, ConvLeaky(child[0], float(child[2].negative_slope)))  # type: ignore[index,arg-type]
         else:
             fuse_pointwise(child, keep, full + ".")
+            _fold_unshuffle(child)
 
 
 class ResBlock(nn.Module):
