@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 import torch
+from numba import njit
 
 from .model.completion import fill_background_torch
 from .postprocess import FILL_MEDIAN, check_median_ksize
@@ -26,7 +27,56 @@ def lr_error_torch(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: 
     the match falls outside the image or within ``dead`` columns of the side it leaves by (the
     other view's flat margin, :mod:`.borders`); ``(H, W)`` maps without NaN. Left reference:
     ``sign=-1`` (the match of ``x`` is ``x - d``), right reference ``+1``; as
-    :func:`~.postprocess.lr_error`."""
+    :func:`~.postprocess.lr_error`. On the CPU, float32 ``(H, W)`` maps take the compiled pass
+    (:func:`_lr_error_kernel`, the same float32 steps); :func:`_lr_error_reference` is its
+    reference."""
+    if _compiled(d_ref, d_other):
+        out = np.empty(tuple(d_ref.shape), np.float32)
+        lo, hi = (dead, d_ref.shape[-1]) if sign < 0 else (0, d_ref.shape[-1] - dead)
+        _lr_error_kernel(d_ref.numpy(), d_other.numpy(), float(sign), float(lo), float(hi), out)
+        return torch.from_numpy(out)
+    return _lr_error_reference(d_ref, d_other, sign, dead)
+
+
+def _compiled(*maps: torch.Tensor) -> bool:
+    return all(
+        m.device.type == "cpu" and m.dtype == torch.float32 and m.dim() == 2 and not m.requires_grad
+        for m in maps
+    ) and all(m.is_contiguous() for m in maps)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})  # fused multiply-adds, as torch's lerp
+def _lr_error_kernel(ref, other, sign, lo, hi, out):
+    """:func:`_lr_error_reference` pixel by pixel into ``out``, in its float32 steps (torch's
+    ``lerp``: ``a + t (b - a)`` below ``t = 0.5``, ``b - (b - a)(1 - t)`` from it)."""
+    h, w = ref.shape
+    s = np.float32(sign)
+    lo32, hi32 = np.float32(lo - 0.5), np.float32(hi - 0.5)
+    top = np.float32(w - 1)
+    one, half = np.float32(1.0), np.float32(0.5)
+    inf = np.float32(np.inf)
+    for y in range(h):
+        row, oth, dst = ref[y], other[y], out[y]
+        for x in range(w):
+            r = row[x]
+            pos = np.float32(x) + s * r
+            inside = pos >= lo32 and pos <= hi32  # False for NaN
+            if not inside:
+                pos = np.float32(0.0)  # any column: the lookup is discarded (NaN must not index)
+            pos = min(max(pos, np.float32(0.0)), top)
+            x0 = np.floor(pos)
+            i0 = np.uint64(x0)
+            t = pos - x0
+            a = oth[i0]
+            b = oth[min(i0 + np.uint64(1), np.uint64(w - 1))]
+            # both branches of the lerp, then a select: t is random, a branch mispredicts half the time
+            low, high = a + t * (b - a), b - (b - a) * (one - t)
+            err = abs(r - (low if t < half else high))
+            dst[x] = err if inside else inf
+
+
+def _lr_error_reference(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, dead: int = 0) -> torch.Tensor:
+    """:func:`lr_error_torch` in torch's whole-map steps (any device)."""
     w = d_ref.shape[-1]
     pos = torch.arange(w, device=d_ref.device, dtype=d_ref.dtype) + sign * d_ref
     lo, hi = (dead, w) if sign < 0 else (0, w - dead)
@@ -49,8 +99,9 @@ def confidence_from_lr_torch(
     """Confidence of the final ``(H, W)`` maps: stage 1's reliability ``r`` times the left-right
     agreement of the final maps, ``exp(-0.5 (err / tol)^2)`` (as sgbm's), 0 where the match
     leaves the other view or lands in its flat margin."""
-    err_l = lr_error_torch(d_left, d_right, -1, margins[1])
-    err_r = lr_error_torch(d_right, d_left, +1, margins[0])
+    with ThreadPoolExecutor(2) as pool:  # the compiled lookup drops the GIL
+        job = pool.submit(lr_error_torch, d_right, d_left, +1, margins[0])
+        err_l, err_r = lr_error_torch(d_left, d_right, -1, margins[1]), job.result()
     c_l, c_r = (torch.exp(-0.5 * torch.square(e / tol)).nan_to_num(0.0) for e in (err_l, err_r))
     return r_left * c_l, r_right * c_r
 
@@ -92,11 +143,14 @@ def fill_inconsistent(
     check_median_ksize(median_ksize)
     with ThreadPoolExecutor(2) as pool:  # OpenCV's speckle filter is one thread; it drops the GIL
         spk_l, spk_r = pool.map(lambda d: speckle_mask(d, speckle_window, speckle_range), (d_left, d_right))
-    ok_l = (lr_error_torch(d_left, d_right, -1, margins[1]) <= tol) & ~spk_l
-    ok_r = (lr_error_torch(d_right, d_left, +1, margins[0]) <= tol) & ~spk_r
+        job = pool.submit(lr_error_torch, d_right, d_left, +1, margins[0])
+        err_l, err_r = lr_error_torch(d_left, d_right, -1, margins[1]), job.result()
+    ok_l = (err_l <= tol) & ~spk_l
+    ok_r = (err_r <= tol) & ~spk_r
     ok = torch.stack([ok_l, ok_r])
     filled = fill_background_torch(torch.stack([d_left, d_right]), ok)
     if median_ksize > 1:
-        med = torch.stack([median_torch(f, median_ksize) for f in filled])
+        with ThreadPoolExecutor(2) as pool:  # OpenCV's median of a float map is one thread
+            med = torch.stack(list(pool.map(lambda f: median_torch(f, median_ksize), filled)))
         filled = torch.where(ok, filled, med)
     return filled[0], filled[1]

@@ -192,6 +192,28 @@ def test_torch_left_right_error_matches_the_numpy_one():
         np.testing.assert_allclose(got[fin], ref[fin], atol=1e-4)
 
 
+@pytest.mark.parametrize(("sign", "dead"), [(-1, 0), (1, 0), (-1, 7), (1, 7)])
+def test_the_compiled_left_right_error_equals_its_torch_reference(sign, dead):
+    """Bit for bit, on maps that leave the image, land in a flat margin and look up between
+    samples on both sides of the lerp's half (a contiguous float32 CPU map takes the kernel)."""
+    import torch
+
+    from stereo2view.disparity.lr_maps import _lr_error_reference, lr_error_torch
+
+    rng = np.random.default_rng(4)
+    d_ref = torch.from_numpy(rng.uniform(-30, 30, (16, 64)).astype(np.float32))
+    d_other = torch.from_numpy((d_ref.numpy() + rng.normal(0, 1, (16, 64))).astype(np.float32))
+    d_ref[4, 6], d_ref[5, 7] = float("inf"), -float("inf")  # both: inf
+    ref = _lr_error_reference(d_ref, d_other, sign, dead)
+    got = lr_error_torch(d_ref, d_other, sign, dead)
+    assert torch.isinf(ref[4:6, 6:8].diagonal()).all() and torch.isfinite(ref).any()
+    assert torch.equal(got, ref)
+    strided = lr_error_torch(d_ref.t().contiguous().t(), d_other, sign, dead)  # not contiguous: torch
+    assert torch.equal(strided, ref)
+    d_ref[3, 5] = float("nan")  # torch's gather cannot take it; the kernel calls it undefined
+    assert torch.isinf(lr_error_torch(d_ref, d_other, sign, dead)[3, 5])
+
+
 def test_sgbm_complete_keeps_sgbm_checked_values():
     from stereo2view.disparity.sgbm import SGBMBackend
 
