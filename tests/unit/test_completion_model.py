@@ -391,3 +391,17 @@ def test_the_refinement_layer_read_as_conv_bn_act_is_not_fused():
     net.freeze_for_inference(torch.float32)
     first = net._fast.ref_feat[1]
     assert isinstance(first, torch.nn.Sequential) and isinstance(first[0], torch.nn.Conv2d)
+
+
+def test_quantiles_by_selection_equal_torch_quantile_bit_for_bit():
+    from stereo2view.disparity.model.completion import quantiles
+
+    g = torch.Generator().manual_seed(0)
+    q = torch.tensor([0.1, 0.5, 0.9])
+    for n in (1, 2, 9, 10, 11, 101, 4096, 65536):
+        for ties in (False, True):
+            v = torch.randn(n, generator=g) * 10
+            v = torch.round(v) if ties else v
+            assert torch.equal(quantiles(v, q), torch.quantile(v, q)), (n, ties)
+    with pytest.raises(ValueError):
+        quantiles(torch.zeros(0), q)

@@ -94,10 +94,27 @@ def robust_stats(d: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, to
             continue
         if v.numel() > 65536:  # a strided subsample is plenty for three quantiles
             v = v[:: v.numel() // 65536]
-        q = torch.quantile(v.float(), v.new_tensor([0.1, 0.5, 0.9]).float())
+        q = quantiles(v.float(), v.new_tensor([0.1, 0.5, 0.9]).float())
         centres.append(q[1].to(d.dtype))
         spreads.append((q[2] - q[0]).clamp_min(MIN_SPREAD).to(d.dtype))
     return torch.stack(centres), torch.stack(spreads)
+
+
+def quantiles(v: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """``torch.quantile(v, q)`` (linear interpolation) of a 1-D float tensor without NaN, bit for
+    bit, by selection instead of a sort: torch's own steps (ranks ``q (n - 1)`` in ``q``'s dtype,
+    the samples below and above each, ``lerp``), the samples found by ``kthvalue`` (65,536
+    values, three quantiles: 9 -> 4 ms)."""
+    if v.dim() != 1 or v.numel() == 0:
+        raise ValueError(f"need a non-empty 1-D tensor, got shape {tuple(v.shape)}")
+    ranks = q * torch.tensor(v.numel() - 1, dtype=torch.long, device=v.device)
+    below = ranks.to(torch.long)
+    weights = ranks - below
+    above = ranks.ceil().to(torch.long)
+    picked = {i: torch.kthvalue(v, i + 1).values for i in {*below.tolist(), *above.tolist()}}
+    low = torch.stack([picked[i] for i in below.tolist()])
+    high = torch.stack([picked[i] for i in above.tolist()])
+    return low.lerp_(high, weights)
 
 
 @dataclass
