@@ -324,7 +324,12 @@ class CompletionNet(nn.Module):
         wgt = conv.weight.float().view(conv.out_channels, -1, 2, 2)
         n_err = 2 * REFINE_RADIUS + 1
         b, _, h, w = d_full.shape
-        y = torch.empty(b, conv.out_channels, h // 2, w // 2, dtype=torch.float32, device=d_full.device)
+        # Each band goes into the layer's input in its dtype and layout at once (one copy, not
+        # three: the same values, the bias added to each band as it was to the whole).
+        fmt = torch.channels_last if self.channels_last else torch.contiguous_format
+        shape = (b, conv.out_channels, h // 2, w // 2)
+        y = torch.empty(shape, dtype=dt, device=d_full.device).contiguous(memory_format=fmt)
+        bias = None if conv.bias is None else conv.bias.float().view(1, -1, 1, 1)  # the fused copy's
         for y0, y1 in _row_bands(h, REFINE_BANDS, multiple=2):
             with torch.no_grad():
                 ref, oth, d = luma[0][..., y0:y1, :], luma[1][..., y0:y1, :], d_full[..., y0:y1, :]
@@ -332,13 +337,10 @@ class CompletionNet(nn.Module):
             band = F.conv2d(err, wgt[:, :n_err], stride=2)
             del err, ref, oth, d  # views of the full-resolution maps: freed with them below
             band += F.conv2d(img[..., y0:y1, :].float(), wgt[:, n_err:], stride=2)
+            if bias is not None:  # batch norm folded into the conv
+                band += bias
             y[:, :, y0 // 2 : y1 // 2] = band
         del luma, d_full, band
-        if conv.bias is not None:  # the fused copy: batch norm folded into the conv
-            y += conv.bias.float().view(1, -1, 1, 1)
-        y = y.to(dt)
-        if self.channels_last:
-            y = y.contiguous(memory_format=torch.channels_last)
         x = torch.cat([block[1:](y), x2.to(dt)], 1)
         del y
         for layer in self.ref_net:  # each layer's input freed once it has run (1080p: 33-67 MB)
