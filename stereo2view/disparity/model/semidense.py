@@ -16,6 +16,7 @@ in column blocks) and never kept: memory is flat in image height and bounded per
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -262,10 +263,8 @@ def _regress_compiled(
     fl: torch.Tensor, fr: torch.Tensor, kmin: int, kmax: int, scale: float, valid_width: int | None
 ) -> tuple[Regression, Regression]:
     """:meth:`SemiDenseNet.regress_features` by :func:`.regress_kernel.regress_kernel`, the left
-    and right reference views on two threads."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from .regress_kernel import regress_kernel
+    and right reference views on two threads (one where torch is limited to one)."""
+    from .regress_kernel import regress_kernel  # numba: compiled (or loaded from its cache) on first use
 
     b, _, h, w = fl.shape
     vw = w if valid_width is None else valid_width
