@@ -48,7 +48,7 @@ from pathlib import Path
 
 import torch
 from _backends import stage1_outputs
-from torch.utils.flop_counter import FlopCounterMode
+from torch.utils.flop_counter import FlopCounterMode, conv_flop_count, register_flop_formula
 
 from stereo2view.config import load_preset
 from stereo2view.disparity.base import create_backend
@@ -59,6 +59,16 @@ from stereo2view.evaluation.speed import peak_rss_mib
 from stereo2view.heap import retain_freed_memory
 from stereo2view.synthetic import synthetic_pair
 from stereo2view.types import DisparityRange
+
+if hasattr(torch.ops.mkldnn, "_convolution_pointwise"):  # the inference copies' fused convolutions
+
+    @register_flop_formula(torch.ops.mkldnn._convolution_pointwise)
+    def _pointwise_conv_flop(x_shape, *args, out_shape=None, **kwargs) -> int:
+        """FLOPs of oneDNN's conv + post-op (torch's counter does not know it): the convolution's.
+        Arguments after the input: ``(weight, bias, ...)``, or ``(other, weight, ...)`` for the
+        binary overload, whose eighth is the binary op's name."""
+        w_shape = args[1] if len(args) > 7 and isinstance(args[7], str) else args[0]
+        return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
 
 
 def _best(fn, repeat: int) -> float:
