@@ -7,6 +7,8 @@ record which one they hold.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -40,8 +42,9 @@ def fused_copy(
     differ only in the rounding of activations (the nets trained under bf16 autocast; with
     unrounded float32 weights the dev views scored 35.72 dB against 35.85). Where oneDNN runs
     the convolutions, each convolution followed by its activation, and each residual block's
-    second convolution with its sum, run as one primitive (:func:`fuse_pointwise`; submodules
-    named in ``keep`` stay as they are). The copy's ``channels_last`` attribute is ``True``."""
+    second convolution with its sum, run as one primitive, and a ``PixelUnshuffle`` before a
+    convolution becomes part of it (:func:`fuse_pointwise`; submodules named in ``keep`` stay as
+    they are). The copy's ``channels_last`` attribute is ``True``."""
     import copy
 
     from torch.nn.utils.fusion import fuse_conv_bn_eval
@@ -64,9 +67,30 @@ def fused_copy(
     return fast
 
 
+@functools.cache
 def _onednn_fusion_available() -> bool:
+    """Whether oneDNN's fused convolutions (a private op that torch's compiler uses) are here and
+    compute what the plain layers do: probed once on a tiny input, so that another torch
+    version's op runs unfused rather than wrong."""
     ops = getattr(torch.ops, "mkldnn", None)
-    return bool(torch.backends.mkldnn.is_available()) and hasattr(ops, "_convolution_pointwise")
+    if not (torch.backends.mkldnn.is_available() and hasattr(ops, "_convolution_pointwise")):
+        return False
+    try:
+        with torch.inference_mode():
+            g = torch.Generator().manual_seed(0)
+            x = torch.randn(1, 4, 6, 6, generator=g).contiguous(memory_format=torch.channels_last)
+            conv = nn.Conv2d(4, 4, 3, padding=1).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            ref = F.leaky_relu(conv(x), 0.1)
+            act = ConvLeaky(conv, 0.1)(x)
+            block = ResBlock(4).eval()
+            for layer in block.body:  # as folded: no batch norm left
+                layer[1] = nn.Identity()  # type: ignore[index,operator]
+            block = block.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            fused = FusedResBlock(block)(x)
+            want = block(x)
+        return bool(torch.allclose(act, ref, atol=1e-4) and torch.allclose(fused, want, atol=1e-4))
+    except (RuntimeError, TypeError, ValueError):
+        return False
 
 
 def _conv_args(conv: nn.Conv2d) -> tuple[list[int], list[int], list[int], int]:
