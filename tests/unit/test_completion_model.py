@@ -405,3 +405,16 @@ def test_quantiles_by_selection_equal_torch_quantile_bit_for_bit():
             assert torch.equal(quantiles(v, q), torch.quantile(v, q)), (n, ties)
     with pytest.raises(ValueError):
         quantiles(torch.zeros(0), q)
+
+
+def test_the_fusion_probe_refuses_an_op_that_computes_otherwise(monkeypatch):
+    import stereo2view.disparity.model.features as features
+
+    features._onednn_fusion_available.cache_clear()
+    monkeypatch.setattr(features.ConvLeaky, "forward", lambda self, x: torch.zeros_like(x))
+    try:
+        assert features._onednn_fusion_available() is False
+    finally:
+        features._onednn_fusion_available.cache_clear()  # the real op again for later tests
+        monkeypatch.undo()
+    assert features._onednn_fusion_available() is torch.backends.mkldnn.is_available()
