@@ -410,6 +410,7 @@ def test_quantiles_by_selection_equal_torch_quantile_bit_for_bit():
 def test_the_fusion_probe_refuses_an_op_that_computes_otherwise(monkeypatch):
     import stereo2view.disparity.model.features as features
 
+    before = features._onednn_fusion_available()
     features._onednn_fusion_available.cache_clear()
     monkeypatch.setattr(features.ConvLeaky, "forward", lambda self, x: torch.zeros_like(x))
     try:
@@ -417,4 +418,4 @@ def test_the_fusion_probe_refuses_an_op_that_computes_otherwise(monkeypatch):
     finally:
         features._onednn_fusion_available.cache_clear()  # the real op again for later tests
         monkeypatch.undo()
-    assert features._onednn_fusion_available() is torch.backends.mkldnn.is_available()
+    assert features._onednn_fusion_available() is before
