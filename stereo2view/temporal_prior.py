@@ -142,7 +142,6 @@ class PriorChain:
         # thread at this size.
         with ThreadPoolExecutor(2) as pool:
             right = pool.submit(carried, g_r0, g_r, d_r0)
-            left = carried(g_l0, g_l, d_l0)
-            maps = (left, right.result())
+            prior = TemporalPrior(carried(g_l0, g_l, d_l0), right.result())
         self._prev = None  # handed on: not held while the frame is estimated (peak memory)
-        return TemporalPrior(maps[0], maps[1])
+        return prior

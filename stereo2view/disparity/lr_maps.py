@@ -88,6 +88,16 @@ def _lr_error_reference(d_ref: torch.Tensor, d_other: torch.Tensor, sign: int, d
     return torch.where(inside, (d_ref - v).abs(), torch.full_like(d_ref, float("inf")))
 
 
+def _lr_errors(
+    d_left: torch.Tensor, d_right: torch.Tensor, margins: tuple[int, int]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`lr_error_torch` of both views (``margins`` as :func:`fill_inconsistent`'s), side by
+    side: the compiled lookup drops the GIL."""
+    with ThreadPoolExecutor(2) as pool:
+        right = pool.submit(lr_error_torch, d_right, d_left, +1, margins[0])
+        return lr_error_torch(d_left, d_right, -1, margins[1]), right.result()
+
+
 def confidence_from_lr_torch(
     d_left: torch.Tensor,
     d_right: torch.Tensor,
@@ -99,9 +109,7 @@ def confidence_from_lr_torch(
     """Confidence of the final ``(H, W)`` maps: stage 1's reliability ``r`` times the left-right
     agreement of the final maps, ``exp(-0.5 (err / tol)^2)`` (as sgbm's), 0 where the match
     leaves the other view or lands in its flat margin."""
-    with ThreadPoolExecutor(2) as pool:  # the compiled lookup drops the GIL
-        job = pool.submit(lr_error_torch, d_right, d_left, +1, margins[0])
-        err_l, err_r = lr_error_torch(d_left, d_right, -1, margins[1]), job.result()
+    err_l, err_r = _lr_errors(d_left, d_right, margins)
     c_l, c_r = (torch.exp(-0.5 * torch.square(e / tol)).nan_to_num(0.0) for e in (err_l, err_r))
     return r_left * c_l, r_right * c_r
 
@@ -143,8 +151,7 @@ def fill_inconsistent(
     check_median_ksize(median_ksize)
     with ThreadPoolExecutor(2) as pool:  # OpenCV's speckle filter is one thread; it drops the GIL
         spk_l, spk_r = pool.map(lambda d: speckle_mask(d, speckle_window, speckle_range), (d_left, d_right))
-        job = pool.submit(lr_error_torch, d_right, d_left, +1, margins[0])
-        err_l, err_r = lr_error_torch(d_left, d_right, -1, margins[1]), job.result()
+    err_l, err_r = _lr_errors(d_left, d_right, margins)
     ok_l = (err_l <= tol) & ~spk_l
     ok_r = (err_r <= tol) & ~spk_r
     ok = torch.stack([ok_l, ok_r])
