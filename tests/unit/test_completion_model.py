@@ -329,9 +329,11 @@ def test_inference_in_bands_equals_the_whole_frame(monkeypatch, h):
         net.freeze_for_inference()
         inp = _with_other(_inputs(b=1, h=h, seed=3))
         outs = []
+        net._fast.engine = "torch"  # the banded refinement input (the compiled one has no bands)
         for bands in (1, 3):
             monkeypatch.setattr(completion, "UPWEIGHT_BANDS", bands)
             monkeypatch.setattr(completion, "REFINE_BANDS", bands)
+            monkeypatch.setattr(completion, "CONVEX_ROWS", 1000 if bands == 1 else 3)
             outs.append([net(inp).full, net(inp, fused=True).full])
     for whole, banded in zip(*outs, strict=True):
         torch.testing.assert_close(banded, whole, rtol=1e-4, atol=1e-4)  # float32 rounding
@@ -419,3 +421,54 @@ def test_the_fusion_probe_refuses_an_op_that_computes_otherwise(monkeypatch):
         features._onednn_fusion_available.cache_clear()  # the real op again for later tests
         monkeypatch.undo()
     assert features._onednn_fusion_available() is before
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_the_compiled_refinement_input_equals_the_torch_layer(dtype):
+    """The refinement's first convolution by the compiled kernel (warp errors of the luma and the
+    stride-2 2x2 conv in one pass) equals the torch path's, maps that leave the frame included;
+    and the whole inference copy gives the same maps with and without it."""
+    from stereo2view.disparity.model.completion import REFINE_RADIUS, _refine_input_compiled
+
+    torch.manual_seed(0)
+    net = CompletionNet(refine=8).eval()
+    g = torch.Generator().manual_seed(4)
+    img, other = torch.randn(2, 3, 12, 40, generator=g), torch.randn(2, 3, 12, 40, generator=g)
+    d = torch.rand(2, 1, 12, 40, generator=g) * 60 - 15  # -15..45 px: matches off both ends
+    with torch.no_grad():
+        _perturb(net, batch_norm=True)
+        conv = net.ref_feat[1][0]
+        luma = img.mean(1, keepdim=True), other.mean(1, keepdim=True)
+        err = warp_errors(*luma, d, REFINE_RADIUS)
+        wgt = conv.weight.view(conv.out_channels, -1, 2, 2)
+        ref = torch.nn.functional.conv2d(torch.cat([err, img], 1), wgt, conv.bias, stride=2)
+        got = _refine_input_compiled(img, other, d, conv)
+        assert got.is_contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+
+        net.freeze_for_inference(dtype)
+        inp = _with_other(_inputs(seed=5))
+        outs = {}
+        for engine in ("torch", "auto"):
+            net._fast.engine = engine
+            outs[engine] = net(inp, fused=True).full
+    tol = 1e-4 if dtype == torch.float32 else 0.05  # bf16: a rounding that flips moves a map a little
+    torch.testing.assert_close(outs["auto"], outs["torch"], rtol=0, atol=tol)
+    assert (outs["auto"] - outs["torch"]).abs().mean() < 1e-3
+
+
+def test_the_banded_convex_upsampling_equals_the_whole_frame(monkeypatch):
+    """Inference: the weights made and used a few rows at a time give the maps of one pass."""
+    from stereo2view.disparity.model import completion
+
+    torch.manual_seed(0)
+    net = CompletionNet().eval()
+    g = torch.Generator().manual_seed(2)
+    x, x2 = torch.randn(1, 1, 11, 17, generator=g), torch.randn(1, 16, 11, 17, generator=g)
+    with torch.no_grad():
+        _perturb(net)
+        net.upmask.weight.mul_(50)  # weights far from the near-nearest start
+        whole = convex_upsample2(x, net._upweights(x2))
+        for rows in (3, 4, 11):
+            monkeypatch.setattr(completion, "CONVEX_ROWS", rows)
+            torch.testing.assert_close(net._upsample_banded(x, x2), whole, rtol=1e-6, atol=1e-6)

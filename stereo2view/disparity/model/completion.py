@@ -37,6 +37,7 @@ SCALE = 4  # input px per feature px (stage 1)
 MIN_SPREAD = 2.0  # feature px: the normalising spread of a near-flat scene
 CLAMP = 6.0  # normalised inputs are clipped to +-CLAMP (outliers of stage 1)
 UPWEIGHT_BANDS = 4  # row bands the convex weights are made in (memory: :meth:`CompletionNet._upweights`)
+CONVEX_ROWS = 32  # 1/2-scale rows per band of the inference upsampling (cache: _upsample_banded)
 REFINE_BANDS = 4  # row bands of the refinement's full-resolution input (memory: CompletionNet._refine)
 REFINE_RADIUS = 2  # input px either side of the current match the refinement compares
 
@@ -218,6 +219,7 @@ class CompletionNet(nn.Module):
         self.upsampling = "convex"  # or "bilinear" / "fill" (evaluation only)
         self.keep_semidense = False  # True: semi-dense pixels keep their stage-1 value
         self.use_refine = True  # False: skip the refinement (evaluation: what it is worth)
+        self.engine = "auto"  # "torch": the inference copy without the compiled kernels (reference)
         self.refine = refine
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
@@ -313,17 +315,19 @@ class CompletionNet(nn.Module):
         dt = self.ref_head.weight.dtype
         with torch.no_grad():  # inputs only: the sampling position is detached, the images are data
             d_full = F.interpolate(d_half.float(), scale_factor=2, mode="bilinear", align_corners=False) * 2
-            luma = img.float().mean(1, keepdim=True), other.float().mean(1, keepdim=True)
+        block: nn.Sequential = self.ref_feat[1]  # type: ignore[assignment]  # conv, bn, act
+        conv: nn.Conv2d = block[0]  # type: ignore[assignment]
+        if self._compiled(d_full):  # the same layer input in one pass, no full-resolution temporaries
+            return self._refine_tail(_refine_input_compiled(img, other, d_full, conv).to(dt), x2, block)
         # PixelUnshuffle(2) + 1x1 conv == one stride-2 2x2 conv (channel c*4 + 2i + j of the
         # unshuffled input is pixel (i, j) of channel c): run it per input, in float32, so that no
         # full-resolution concatenation or layout change is made; in bands of rows (an even
         # number each: the 2x2 windows do not cross them), so that the warp errors and the
         # convolution's own copies of its full-resolution input exist a band at a time.
-        block: nn.Sequential = self.ref_feat[1]  # type: ignore[assignment]  # conv, bn, act
-        conv: nn.Conv2d = block[0]  # type: ignore[assignment]
         wgt = conv.weight.float().view(conv.out_channels, -1, 2, 2)
         n_err = 2 * REFINE_RADIUS + 1
         b, _, h, w = d_full.shape
+        luma = img.float().mean(1, keepdim=True), other.float().mean(1, keepdim=True)
         # Each band goes into the layer's input in its dtype and layout at once (one copy, not
         # three: the same values, the bias added to each band as it was to the whole).
         fmt = torch.channels_last if self.channels_last else torch.contiguous_format
@@ -341,11 +345,41 @@ class CompletionNet(nn.Module):
                 band += bias
             y[:, :, y0 // 2 : y1 // 2] = band
         del luma, d_full, band
-        x = torch.cat([block[1:](y), x2.to(dt)], 1)
+        return self._refine_tail(y, x2, block)
+
+    def _refine_tail(self, y: torch.Tensor, x2: torch.Tensor, block: nn.Sequential) -> torch.Tensor:
+        """The refinement after its first convolution ``y`` (bias included): that layer's
+        activation, then the layers on it and the 1/2-scale features ``x2``."""
+        x = torch.cat([block[1:](y), x2.to(y.dtype)], 1)
         del y
         for layer in self.ref_net:  # each layer's input freed once it has run (1080p: 33-67 MB)
             x = layer(x)
         return self.ref_head(x).float()
+
+    def _compiled(self, t: torch.Tensor) -> bool:
+        """Whether the compiled kernels (:mod:`.completion_kernel`) serve this call: the inference
+        copy (``freeze_for_inference``) on the CPU without gradients, unless ``engine`` is
+        ``"torch"``."""
+        inference = self.channels_last and t.device.type == "cpu" and not torch.is_grad_enabled()
+        return inference and self.engine == "auto"
+
+    def _upsample_banded(self, x: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
+        """Inference: ``convex_upsample2(x, self._upweights(x2))`` a band of ``CONVEX_ROWS`` rows
+        at a time: each band's weights are made, laid out and used while they are in cache (the
+        same values; 1080p: about half the time) and the 36-channel weights never exist whole."""
+        conv = self.upmask
+        b, _, h, w = x2.shape
+        out = torch.empty(b, 1, 2 * h, 2 * w, dtype=torch.float32, device=x.device)
+        padded = F.pad(x.float(), (1, 1, 1, 1), mode="replicate")
+        halo = conv.kernel_size[0] // 2
+        for y0 in range(0, h, CONVEX_ROWS):
+            y1 = min(h, y0 + CONVEX_ROWS)
+            a = max(0, y0 - halo)
+            band = conv(x2[:, :, a : min(h, y1 + halo)])  # its own border rows read zeros: dropped
+            wts = torch.empty(b, conv.out_channels, y1 - y0, w, dtype=torch.float32, device=x.device)
+            _copy_to_nchw(wts, band[:, :, y0 - a : y1 - a])
+            out[:, :, 2 * y0 : 2 * y1] = _convex_softmax(padded[:, :, y0 : y1 + 2], wts)
+        return out
 
     def forward(
         self, inp: CompletionInputs, with_scales: bool = False, fused: bool = False
@@ -391,7 +425,9 @@ class CompletionNet(nn.Module):
             d_half = (out2 * s4 + c4) * (SCALE / 2)  # half-res px
             r_half = body._refine(img, (inp.other - self.mean).div_(self.std), d_half, x2)
             out2 = out2 + r_half * (2 / SCALE) / s4
-        if self.upsampling == "convex":
+        if self.upsampling == "convex" and not torch.is_grad_enabled():
+            full = body._upsample_banded(out2, x2)
+        elif self.upsampling == "convex":
             full = convex_upsample2(out2, body._upweights(x2))  # (B, 1, 4h, 4w), normalised
         elif self.upsampling == "bilinear":  # the plain alternative: what the learned upsampling is worth
             full = _up2(out2)
@@ -411,6 +447,31 @@ class CompletionNet(nn.Module):
             outs.append(to_px(base4 + r4))
             outs.append(to_px(out2))
         return CompletionOutputs(full=to_px(full), scales=outs)
+
+
+def _refine_input_compiled(
+    img: torch.Tensor, other: torch.Tensor, d_full: torch.Tensor, conv: nn.Conv2d
+) -> torch.Tensor:
+    """The refinement's first convolution (``conv``: stride-2 2x2 over the warp errors and the
+    image, bias included) by :func:`.completion_kernel.refine_input_kernel`: ``(B, C, H/2, W/2)``
+    float32, channels-last. ``img``/``other`` ``(B, 3, H, W)`` normalised, ``d_full`` ``(B, 1, H,
+    W)`` px."""
+    from .completion_kernel import refine_input_kernel, split_rows  # numba: compiled or cached on first use
+
+    b, _, h, w = img.shape
+    c_out = conv.out_channels
+    wt = conv.weight.float().view(c_out, -1, 2, 2).permute(1, 2, 3, 0).reshape(-1, c_out).contiguous().numpy()
+    bias = np.zeros(c_out, np.float32) if conv.bias is None else conv.bias.float().contiguous().numpy()
+    im, ot = (t.float().contiguous().numpy() for t in (img, other))
+    dd = d_full[:, 0].float().contiguous().numpy()
+    out = np.empty((b, h // 2, w // 2, c_out), np.float32)
+    for i in range(b):
+
+        def rows(y0: int, y1: int, i: int = i) -> None:
+            refine_input_kernel(im[i], ot[i], dd[i], wt, bias, REFINE_RADIUS, y0, y1, out[i])
+
+        split_rows(rows, h // 2, torch.get_num_threads())
+    return torch.from_numpy(out).permute(0, 3, 1, 2)
 
 
 def warp_errors(ref: torch.Tensor, other: torch.Tensor, d: torch.Tensor, radius: int) -> torch.Tensor:
@@ -452,15 +513,21 @@ def convex_upsample2(x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
         patches = F.unfold(F.pad(x, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, 1, h, w)
         out = (m * patches).sum(1)  # (B, 4, h, w): children (dy, dx) in row-major order
     else:  # inference: the same softmax accumulated in place, parent by parent (2x faster)
-        m = weights.view(b, 9, 4, h, w)
-        top = m.amax(1)
-        padded = F.pad(x, (1, 1, 1, 1), mode="replicate")
-        den = (m[:, 0] - top).exp_()
-        num = den * padded[:, :, :h, :w]
-        for k in range(1, 9):
-            dy, dx = divmod(k, 3)
-            e = (m[:, k] - top).exp_()
-            num.addcmul_(e, padded[:, :, dy : dy + h, dx : dx + w])
-            den.add_(e)
-        out = num.div_(den)
+        return _convex_softmax(F.pad(x, (1, 1, 1, 1), mode="replicate"), weights)
     return F.pixel_shuffle(out, 2)  # (B, 1, 2h, 2w)
+
+
+def _convex_softmax(padded: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """:func:`convex_upsample2` without gradients, from the map with its 1-px replicate border
+    ``padded`` ``(B, 1, h + 2, w + 2)``: the softmax accumulated in place, parent by parent."""
+    b, _, h, w = weights.shape
+    m = weights.view(b, 9, 4, h, w)
+    top = m.amax(1)
+    den = (m[:, 0] - top).exp_()
+    num = den * padded[:, :, :h, :w]
+    for k in range(1, 9):
+        dy, dx = divmod(k, 3)
+        e = (m[:, k] - top).exp_()
+        num.addcmul_(e, padded[:, :, dy : dy + h, dx : dx + w])
+        den.add_(e)
+    return F.pixel_shuffle(num.div_(den), 2)  # (B, 1, 2h, 2w)
