@@ -58,6 +58,7 @@ def refine_subpixel(
     window: int = SUBPIXEL_WINDOW,
     step: float = SUBPIXEL_STEP,
     min_texture: float = MIN_TEXTURE,
+    engine: str = "compiled",
 ) -> np.ndarray:
     """``(H, W)`` float32 map ``d`` moved by at most ``step`` px per pixel to the photometric
     optimum of its window (module doc).
@@ -66,6 +67,9 @@ def refine_subpixel(
     (values in ``[0, 1]``; NaN/inf read as 0). ``sign``: ``-1`` for a left-referenced map, ``+1``
     for a right-referenced one. Pixels whose window leaves the other view, is flat (mean squared
     horizontal gradient ``<= min_texture``) or has no convex cost are left as they are.
+    ``engine``: ``"compiled"`` (:mod:`.subpixel_kernel`, one pass over the rows; 1080p: about 5x
+    faster) or ``"opencv"`` (the reference, whole-image passes); the same values to the order of
+    float64 sums.
     """
     if sign not in (-1, 1):
         raise ValueError(f"sign must be -1 (left reference) or +1 (right reference), got {sign}")
@@ -73,9 +77,17 @@ def refine_subpixel(
         raise ValueError(
             f"need an odd window >= 1, step > 0 and min_texture >= 0, got {window}, {step}, {min_texture}"
         )
+    if engine not in ("compiled", "opencv"):
+        raise ValueError(f"engine must be 'compiled' or 'opencv', got {engine!r}")
     d = _check(d)
     a, b = (_check_grey(g, d.shape) for g in (ref_grey, other_grey))
     h, w = d.shape
+    if engine == "compiled" and min(h, w) >= window:
+        from .subpixel_kernel import subpixel_kernel  # numba: compiled (or cached) on first use
+
+        out = np.empty_like(d)
+        subpixel_kernel(d, a, b, sign, window, float(step), float(min_texture), out)
+        return out
     ksize = (window, window)
     grid_y = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
     base = np.arange(w, dtype=np.float32)[None, :] + np.float32(sign) * d  # where x matches at d

@@ -85,6 +85,8 @@ def test_bad_input_is_refused():
         refine_subpixel(d, np.zeros((8, 9), np.float32), g, -1)
     with pytest.raises(ValueError, match="odd window"):
         refine_subpixel(d, g, g, -1, window=4)
+    with pytest.raises(ValueError, match="engine"):
+        refine_subpixel(d, g, g, -1, engine="cuda")
     with pytest.raises(ValueError, match="sigma"):
         smooth_disparity(d, sigma=0)
 
@@ -115,3 +117,23 @@ def test_polish_views_runs_both_parts_on_both_maps_and_each_can_be_off():
     np.testing.assert_array_equal(off[0], d)
     with pytest.raises(ValueError, match="smooth"):
         polish_views(d, d, left, right, smooth=-1.0)
+
+
+@pytest.mark.parametrize("sign", [-1, 1])
+@pytest.mark.parametrize("shape", [(37, 83), (7, 7), (5, 40)])  # (5, 40): under the window, the reference
+def test_the_compiled_fit_equals_the_opencv_reference(sign, shape):
+    """Textured, flat and out-of-view windows, fractional maps of both signs, odd sizes and
+    borders: the compiled fit gives the reference's values (to the order of float64 sums)."""
+    h, w = shape
+    rng = np.random.default_rng(5)
+    d_true = np.tile(np.linspace(1.0, 9.0, w, dtype=np.float32), (h, 1))
+    left, right = _pair(d_true, seed=2)
+    left[:, : w // 4] = 0.5  # a flat band: not moved
+    d = (d_true + rng.uniform(-0.6, 0.6, (h, w))).astype(np.float32)
+    ref, other = (left, right) if sign == -1 else (right, left)
+    a = refine_subpixel(d, ref, other, sign, engine="opencv")
+    b = refine_subpixel(d, ref, other, sign)
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-5)
+    assert np.mean(a != b) < 1e-3
+    if shape == (37, 83):
+        assert np.mean(a != d) > 0.1  # the fit moved pixels: the comparison is not vacuous
