@@ -219,7 +219,7 @@ class CompletionNet(nn.Module):
         self.upsampling = "convex"  # or "bilinear" / "fill" (evaluation only)
         self.keep_semidense = False  # True: semi-dense pixels keep their stage-1 value
         self.use_refine = True  # False: skip the refinement (evaluation: what it is worth)
-        self.engine = "auto"  # "torch": the inference copy without the compiled kernels (reference)
+        self.engine = "auto"  # on the inference copy (_fast): "torch" runs it without the compiled kernels
         self.refine = refine
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
