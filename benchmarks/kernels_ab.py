@@ -17,7 +17,9 @@ Variants:
 * ``compiled``: the defaults (``completion_kernel``, the banded upsampling, ``subpixel_kernel``).
 
 Both give the same maps to float rounding (tests: ``test_completion_model``, ``test_subpixel``);
-the JSON has the largest difference of the left maps.
+the JSON has the largest difference of the left maps and the share of pixels off by more than
+1 px (the chain's discrete steps, census choices and the left-right check, turn a rounding
+difference into a different candidate here and there).
 """
 
 from __future__ import annotations
@@ -84,11 +86,13 @@ def main() -> None:
                 stages[v].append(dict(be.stage_seconds))
     finally:
         use("compiled")
+    diff = np.abs(maps["reference"] - maps["compiled"])
     out: dict[str, object] = {
         "size": [w, h],
         "range": [drange.dmin, drange.dmax],
         "rounds": a.rounds,
-        "max_abs_diff_left_px": float(np.abs(maps["reference"] - maps["compiled"]).max()),
+        "max_abs_diff_left_px": float(diff.max()),
+        "pct_left_px_off_by_over_1px": round(100 * float((diff > 1).mean()), 4),
     }
     for v in variants:
         names = stages[v][0].keys()

@@ -425,9 +425,10 @@ def test_the_fusion_probe_refuses_an_op_that_computes_otherwise(monkeypatch):
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
 def test_the_compiled_refinement_input_equals_the_torch_layer(dtype):
-    """The refinement's first convolution by the compiled kernel (warp errors of the luma and the
-    stride-2 2x2 conv in one pass) equals the torch path's, maps that leave the frame included;
-    and the whole inference copy gives the same maps with and without it."""
+    """The refinement's first layer by the compiled kernel (warp errors of the luma, the stride-2
+    2x2 conv, its activation and the concatenation with the 1/2-scale features in one pass)
+    equals the torch path's, maps that leave the frame included; and the whole inference copy
+    gives the same maps with and without it."""
     from stereo2view.disparity.model.completion import REFINE_RADIUS, _refine_input_compiled
 
     torch.manual_seed(0)
@@ -435,16 +436,23 @@ def test_the_compiled_refinement_input_equals_the_torch_layer(dtype):
     g = torch.Generator().manual_seed(4)
     img, other = torch.randn(2, 3, 12, 40, generator=g), torch.randn(2, 3, 12, 40, generator=g)
     d = torch.rand(2, 1, 12, 40, generator=g) * 60 - 15  # -15..45 px: matches off both ends
+    x2 = torch.randn(2, 8, 6, 20, generator=g).to(dtype)
     with torch.no_grad():
         _perturb(net, batch_norm=True)
         conv = net.ref_feat[1][0]
         luma = img.mean(1, keepdim=True), other.mean(1, keepdim=True)
         err = warp_errors(*luma, d, REFINE_RADIUS)
         wgt = conv.weight.view(conv.out_channels, -1, 2, 2)
-        ref = torch.nn.functional.conv2d(torch.cat([err, img], 1), wgt, conv.bias, stride=2)
-        got = _refine_input_compiled(img, other, d, conv)
-        assert got.is_contiguous(memory_format=torch.channels_last)
-        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+        y = torch.nn.functional.conv2d(torch.cat([err, img], 1), wgt, conv.bias, stride=2)
+        ref = torch.cat([torch.nn.functional.leaky_relu(y.to(dtype), 0.1), x2], 1)
+        got = _refine_input_compiled(img, other, d, conv, 0.1, x2)
+        assert got.dtype == dtype and got.is_contiguous(memory_format=torch.channels_last)
+        assert (got[:, :8] < 0).any()  # the activation's negative side is exercised
+        tol = {"rtol": 1e-5, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1 / 128, "atol": 1e-5}
+        torch.testing.assert_close(got.float(), ref.float(), **tol)  # bf16: one step of rounding at most
+        if dtype == torch.bfloat16:  # rounded alike but where a sum sits on a rounding boundary
+            assert (got == ref).float().mean() > 0.99
+        torch.testing.assert_close(got[:, 8:], x2, rtol=0, atol=0)
 
         net.freeze_for_inference(dtype)
         inp = _with_other(_inputs(seed=5))

@@ -317,8 +317,10 @@ class CompletionNet(nn.Module):
             d_full = F.interpolate(d_half.float(), scale_factor=2, mode="bilinear", align_corners=False) * 2
         block: nn.Sequential = self.ref_feat[1]  # type: ignore[assignment]  # conv, bn, act
         conv: nn.Conv2d = block[0]  # type: ignore[assignment]
-        if self._compiled(d_full):  # the same layer input in one pass, no full-resolution temporaries
-            return self._refine_tail(_refine_input_compiled(img, other, d_full, conv).to(dt), x2, block)
+        if self._compiled(d_full):  # the same next-layer input in one pass, no full-resolution temporaries
+            act: nn.LeakyReLU = block[2]  # type: ignore[assignment]
+            x = _refine_input_compiled(img, other, d_full, conv, float(act.negative_slope), x2.to(dt))
+            return self._refine_rest(x)
         # PixelUnshuffle(2) + 1x1 conv == one stride-2 2x2 conv (channel c*4 + 2i + j of the
         # unshuffled input is pixel (i, j) of channel c): run it per input, in float32, so that no
         # full-resolution concatenation or layout change is made; in bands of rows (an even
@@ -345,13 +347,13 @@ class CompletionNet(nn.Module):
                 band += bias
             y[:, :, y0 // 2 : y1 // 2] = band
         del luma, d_full, band
-        return self._refine_tail(y, x2, block)
-
-    def _refine_tail(self, y: torch.Tensor, x2: torch.Tensor, block: nn.Sequential) -> torch.Tensor:
-        """The refinement after its first convolution ``y`` (bias included): that layer's
-        activation, then the layers on it and the 1/2-scale features ``x2``."""
-        x = torch.cat([block[1:](y), x2.to(y.dtype)], 1)
+        x = torch.cat([block[1:](y), x2.to(dt)], 1)
         del y
+        return self._refine_rest(x)
+
+    def _refine_rest(self, x: torch.Tensor) -> torch.Tensor:
+        """The refinement's layers after the first, on ``x``: its activated output and the
+        1/2-scale features, concatenated."""
         for layer in self.ref_net:  # each layer's input freed once it has run (1080p: 33-67 MB)
             x = layer(x)
         return self.ref_head(x).float()
@@ -450,28 +452,43 @@ class CompletionNet(nn.Module):
 
 
 def _refine_input_compiled(
-    img: torch.Tensor, other: torch.Tensor, d_full: torch.Tensor, conv: nn.Conv2d
+    img: torch.Tensor,
+    other: torch.Tensor,
+    d_full: torch.Tensor,
+    conv: nn.Conv2d,
+    slope: float,
+    x2: torch.Tensor,
 ) -> torch.Tensor:
-    """The refinement's first convolution (``conv``: stride-2 2x2 over the warp errors and the
-    image, bias included) by :func:`.completion_kernel.refine_input_kernel`: ``(B, C, H/2, W/2)``
-    float32, channels-last. ``img``/``other`` ``(B, 3, H, W)`` normalised, ``d_full`` ``(B, 1, H,
-    W)`` px."""
+    """The input of the refinement's second layer, ``cat([leaky_relu(conv(errors, image)), x2])``,
+    by :func:`.completion_kernel.refine_input_kernel` (``conv``: the stride-2 2x2 convolution over
+    the warp errors and the image, bias included; ``slope``: its activation's): ``(B, C + S, H/2,
+    W/2)`` in ``x2``'s dtype (float32 or bf16), channels-last. ``img``/``other`` ``(B, 3, H, W)``
+    normalised, ``d_full`` ``(B, 1, H, W)`` px, ``x2`` ``(B, S, H/2, W/2)``."""
     from .completion_kernel import refine_input_kernel, split_rows  # numba: compiled or cached on first use
 
     b, _, h, w = img.shape
     c_out = conv.out_channels
+    if x2.dtype not in (torch.float32, torch.bfloat16) or x2.shape[-2:] != (h // 2, w // 2):
+        raise ValueError(f"x2 {tuple(x2.shape)} {x2.dtype} does not fit the refinement at {h}x{w}")
     wt = conv.weight.float().view(c_out, -1, 2, 2).permute(1, 2, 3, 0).reshape(-1, c_out).contiguous().numpy()
     bias = np.zeros(c_out, np.float32) if conv.bias is None else conv.bias.float().contiguous().numpy()
     im, ot = (t.float().contiguous().numpy() for t in (img, other))
     dd = d_full[:, 0].float().contiguous().numpy()
-    out = np.empty((b, h // 2, w // 2, c_out), np.float32)
+    bf16 = x2.dtype == torch.bfloat16
+    # (B, h2, w2, S) views of x2 and of the output (channels-last); bf16 as its bit patterns
+    skip = x2.permute(0, 2, 3, 1).contiguous()
+    out = torch.empty(b, h // 2, w // 2, c_out + x2.shape[1], dtype=x2.dtype)
+    as_np = (lambda t: t.view(torch.int16).numpy().view(np.uint16)) if bf16 else (lambda t: t.numpy())
+    skip_np, out_np = as_np(skip), as_np(out)
     for i in range(b):
 
         def rows(y0: int, y1: int, i: int = i) -> None:
-            refine_input_kernel(im[i], ot[i], dd[i], wt, bias, REFINE_RADIUS, y0, y1, out[i])
+            refine_input_kernel(
+                im[i], ot[i], dd[i], wt, bias, REFINE_RADIUS, slope, skip_np[i], bf16, y0, y1, out_np[i]
+            )
 
         split_rows(rows, h // 2, torch.get_num_threads())
-    return torch.from_numpy(out).permute(0, 3, 1, 2)
+    return out.permute(0, 3, 1, 2)
 
 
 def warp_errors(ref: torch.Tensor, other: torch.Tensor, d: torch.Tensor, radius: int) -> torch.Tensor:
