@@ -10,8 +10,9 @@ the minimum and median over the rounds, per variant and per stage (``stage_secon
 
 Variants:
 
-* ``reference``: the completion's refinement input by torch in bands
-  (``CompletionNet.engine = "torch"`` on the inference copy), the convex weights made whole and
+* ``reference``: the completion's refinement input by torch in bands and its decoders'
+  upsampling by ``interpolate`` + ``cat`` (``CompletionNet.engine = "torch"`` on the inference
+  copy), the convex weights made whole and
   laid out before the upsampling (``convex_upsample2(x, _upweights(x2))``), the sub-pixel fit by
   OpenCV (``refine_subpixel(engine="opencv")``);
 * ``compiled``: the defaults (``completion_kernel``, the banded upsampling, ``subpixel_kernel``).

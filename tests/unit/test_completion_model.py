@@ -480,3 +480,46 @@ def test_the_banded_convex_upsampling_equals_the_whole_frame(monkeypatch):
         for rows in (3, 4, 11):
             monkeypatch.setattr(completion, "CONVEX_ROWS", rows)
             torch.testing.assert_close(net._upsample_banded(x, x2), whole, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+@pytest.mark.parametrize("size", [(5, 7), (1, 1), (2, 9)])
+def test_the_compiled_decoder_upsampling_equals_interpolate_and_cat(dtype, size):
+    """A decoder's bilinear 2x upsampling and concatenation in one compiled pass: torch's values
+    (bf16: the same bits; the four taps' products are exact), borders and 1-px axes included."""
+    from stereo2view.disparity.model.completion import _up2_cat_compiled
+
+    h, w = size
+    g = torch.Generator().manual_seed(h * 10 + w)
+    cl = torch.channels_last
+    r = torch.randn(2, 6, h, w, generator=g).to(dtype).contiguous(memory_format=cl)
+    skip = torch.randn(2, 5, 2 * h, 2 * w, generator=g).to(dtype).contiguous(memory_format=cl)
+    want = torch.cat([torch.nn.functional.interpolate(r, size=(2 * h, 2 * w), mode="bilinear"), skip], 1)
+    got = _up2_cat_compiled(r, skip)
+    assert got.dtype == dtype and got.is_contiguous(memory_format=cl) and got.shape == want.shape
+    torch.testing.assert_close(got.float(), want.float(), rtol=0, atol=1e-6)
+
+
+def test_the_decoders_use_the_compiled_upsampling_only_where_it_pays(monkeypatch):
+    """The inference copy gives the same maps with the compiled decoder steps as with torch's."""
+    from stereo2view.disparity.model import completion
+
+    monkeypatch.setattr(completion, "UP2_CAT_MIN_PIXELS", 1)  # every step of a small input
+    calls = []
+    kernel = completion._up2_cat_compiled
+    monkeypatch.setattr(completion, "_up2_cat_compiled", lambda r, s: calls.append(r.shape) or kernel(r, s))
+    torch.manual_seed(0)
+    net = CompletionNet(refine=8).eval()
+    with torch.no_grad():
+        _perturb(net, batch_norm=True)
+        net.freeze_for_inference(torch.float32)
+        inp = _with_other(_inputs(b=1, seed=2))
+        net._fast.engine = "torch"
+        ref = net(inp, fused=True).full
+        assert not calls
+        net._fast.engine = "auto"
+        got = net(inp, fused=True).full
+    assert len(calls) == 4  # dec16, dec8, dec4, dec2
+    torch.testing.assert_close(got, ref, rtol=0, atol=1e-4)
+    with pytest.raises(ValueError, match="engine"):
+        net.engine = "cuda"

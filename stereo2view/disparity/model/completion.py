@@ -171,6 +171,8 @@ def _copy_to_nchw(dst: torch.Tensor, src: torch.Tensor, block: int = 4096) -> No
 
 
 class _Decoder(nn.Module):
+    engine = "auto"  # set by CompletionNet.engine
+
     def __init__(self, cin: int, cskip: int, cout: int, res: bool = True) -> None:
         super().__init__()
         self.reduce = conv_bn(cin, cout, k=1)
@@ -180,11 +182,56 @@ class _Decoder(nn.Module):
         nn.init.zeros_(self.head.bias)  # type: ignore[arg-type]
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        up = F.interpolate(self.reduce(x), size=skip.shape[-2:], mode="bilinear", align_corners=False)
-        x = torch.cat([up, skip], 1)
-        del up  # freed before the fusion runs (1/2 scale, 1080p: 33 MB)
+        r = self.reduce(x)
+        if self.engine == "auto" and _up2_cat_applies(r, skip):  # one pass, no upsampled tensor
+            x = _up2_cat_compiled(r, skip)
+        else:
+            up = F.interpolate(r, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            x = torch.cat([up, skip], 1)
+            del up  # freed before the fusion runs (1/2 scale, 1080p: 33 MB)
+        del r
         x = self.fuse(x)
         return x, self.head(x)
+
+
+UP2_CAT_MIN_PIXELS = 1 << 16  # smaller decoder steps: torch's is as fast (1080p: 1/2 and 1/4 compile)
+
+
+def _up2_cat_applies(r: torch.Tensor, skip: torch.Tensor) -> bool:
+    """Whether :func:`_up2_cat_compiled` computes this decoder step: inference on the CPU, both
+    channels-last in float32 or bf16 (the inference copy), the skip twice the size and at least
+    ``UP2_CAT_MIN_PIXELS`` (1080p, bf16, one view: 15 -> 8.4 ms at 1/2 scale, 5.3 -> 3.7 at 1/4;
+    at 1/16 the kernel's fixed cost loses, 0.44 -> 0.76)."""
+    cl = torch.channels_last
+    return (
+        skip.shape[-2] * skip.shape[-1] >= UP2_CAT_MIN_PIXELS
+        and not torch.is_grad_enabled()
+        and r.device.type == "cpu"
+        and r.dtype == skip.dtype
+        and r.dtype in (torch.float32, torch.bfloat16)
+        and r.is_contiguous(memory_format=cl)
+        and skip.is_contiguous(memory_format=cl)
+        and tuple(skip.shape[-2:]) == (2 * r.shape[-2], 2 * r.shape[-1])
+    )
+
+
+def _up2_cat_compiled(r: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+    """``cat([interpolate(r, scale_factor=2, bilinear), skip], 1)`` by
+    :func:`.completion_kernel.up2_cat_kernel`, channels-last in ``r``'s dtype."""
+    from .completion_kernel import split_rows, up2_cat_kernel  # numba: compiled or cached on first use
+
+    b, c, h, w = r.shape
+    bf16 = r.dtype == torch.bfloat16
+    out = torch.empty(b, 2 * h, 2 * w, c + skip.shape[1], dtype=r.dtype)
+    as_np = (lambda t: t.view(torch.int16).numpy().view(np.uint16)) if bf16 else (lambda t: t.numpy())
+    src, sk, dst = (as_np(t) for t in (r.permute(0, 2, 3, 1), skip.permute(0, 2, 3, 1), out))
+    for i in range(b):
+
+        def rows(y0: int, y1: int, i: int = i) -> None:
+            up2_cat_kernel(src[i], sk[i], bf16, y0, y1, dst[i])
+
+        split_rows(rows, 2 * h, torch.get_num_threads())
+    return out.permute(0, 3, 1, 2)
 
 
 class CompletionNet(nn.Module):
@@ -219,7 +266,7 @@ class CompletionNet(nn.Module):
         self.upsampling = "convex"  # or "bilinear" / "fill" (evaluation only)
         self.keep_semidense = False  # True: semi-dense pixels keep their stage-1 value
         self.use_refine = True  # False: skip the refinement (evaluation: what it is worth)
-        self.engine = "auto"  # on the inference copy (_fast): "torch" runs it without the compiled kernels
+        self._engine = "auto"  # on the inference copy (_fast): "torch" runs it without the compiled kernels
         self.refine = refine
         self.config = {"feat_dim": feat_dim, "c4": c4, "c8": c8, "c16": c16, "c32": c32, "c2": c2}
         self.enc4 = nn.Sequential(conv_bn(feat_dim + 8, c4), ResBlock(c4))
@@ -252,6 +299,20 @@ class CompletionNet(nn.Module):
     @property
     def divisor(self) -> int:
         return 32  # the coarsest level is 1/32 of the input
+
+    @property
+    def engine(self) -> str:
+        """``"auto"``: the inference copy runs the compiled kernels on the CPU
+        (:mod:`.completion_kernel`); ``"torch"``: their torch references (set it on ``_fast``)."""
+        return self._engine
+
+    @engine.setter
+    def engine(self, value: str) -> None:
+        if value not in ("auto", "torch"):
+            raise ValueError(f"engine must be 'auto' or 'torch', got {value!r}")
+        self._engine = value
+        for dec in (self.dec16, self.dec8, self.dec4, self.dec2):
+            dec.engine = value
 
     def refine_parameters(self) -> list[nn.Parameter]:
         """The refinement's parameters (empty without it): trainers give them their own group."""
@@ -363,7 +424,7 @@ class CompletionNet(nn.Module):
         copy (``freeze_for_inference``) on the CPU without gradients, unless ``engine`` is
         ``"torch"``."""
         inference = self.channels_last and t.device.type == "cpu" and not torch.is_grad_enabled()
-        return inference and self.engine == "auto"
+        return inference and self._engine == "auto"
 
     def _upsample_banded(self, x: torch.Tensor, x2: torch.Tensor) -> torch.Tensor:
         """Inference: ``convex_upsample2(x, self._upweights(x2))`` a band of ``CONVEX_ROWS`` rows

@@ -8,7 +8,10 @@ concatenation; here they stay in two rows' buffers. The values equal the torch p
 rounding (the sums run in another order; in bf16 a value on a rounding boundary can round the
 other way).
 
-The kernel fills the rows ``[y0, y1)`` of its output and releases the GIL: callers split the rows
+Also :func:`up2_cat_kernel`: a decoder's bilinear 2x upsampling and its concatenation with the
+skip features in one pass (torch makes the upsampled tensor, then copies it and the skip).
+
+Each kernel fills the rows ``[y0, y1)`` of its output and releases the GIL: callers split the rows
 over threads (:func:`split_rows`).
 """
 
@@ -21,7 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numba import njit
 
-__all__ = ["refine_input_kernel", "split_rows"]
+__all__ = ["refine_input_kernel", "split_rows", "up2_cat_kernel"]
 
 
 def split_rows(fn: Callable[[int, int], None], rows: int, threads: int) -> None:
@@ -145,3 +148,64 @@ def refine_input_kernel(img, oth, d, wt, bias, radius, slope, skip, bf16, y0, y1
                 for x2 in range(w2):
                     a[x2] += wk * v[x2]
         _store_row(acc, bias, slope32, skip[y2], bf16, out[y2], scratch)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _up2_taps(o, n):
+    """Bilinear 2x upsampling (``align_corners=False``) of an axis of ``n``: output ``o``'s two
+    source indices and the second's weight (torch's ``area_pixel_compute_source_index``)."""
+    if o == 0:
+        return 0, 0, np.float32(0.0)
+    k = o // 2
+    if o % 2 == 0:  # source k - 0.25
+        return k - 1, k, np.float32(0.75)
+    return k, min(k + 1, n - 1), np.float32(0.25)  # source k + 0.25
+
+
+@njit(cache=True, nogil=True)
+def up2_cat_kernel(x, skip, bf16, y0, y1, out):
+    """Rows ``[y0, y1)`` of ``out`` ``(2h, 2w, C + S)``: ``x`` ``(h, w, C)`` upsampled 2x
+    (bilinear, ``align_corners=False``), then ``skip`` ``(2h, 2w, S)``: torch's
+    ``cat([interpolate(x, scale_factor=2), skip], 1)`` in channels-last, float32 or bf16 bit
+    patterns as uint16 where ``bf16`` (the four taps summed in float32, rounded to nearest even)."""
+    h, w, c = x.shape
+    rows = np.empty((2, w * c), np.float32)  # the two source rows, as float32
+    row_bits = rows.view(np.uint32)
+    line = np.empty(2 * w * c, np.float32)  # the output row's upsampled channels
+    line_bits = line.view(np.uint32)
+    for oy in range(y0, y1):
+        a, b, lb = _up2_taps(oy, h)
+        la = np.float32(1.0) - lb
+        for r, src in ((0, a), (1, b)):
+            flat = x[src].reshape(w * c)
+            if bf16:
+                for i in range(w * c):
+                    row_bits[r, i] = np.uint32(flat[i]) << np.uint32(16)
+            else:
+                for i in range(w * c):
+                    rows[r, i] = flat[i]
+        top, bottom = rows[0], rows[1]
+        for ox in range(2 * w):
+            p, q, lq = _up2_taps(ox, w)
+            lp = np.float32(1.0) - lq
+            w00, w01, w10, w11 = la * lp, la * lq, lb * lp, lb * lq
+            # slices from 0: no wraparound test in the inner loop, which then vectorises
+            t0, t1 = top[p * c : p * c + c], top[q * c : q * c + c]
+            b0, b1 = bottom[p * c : p * c + c], bottom[q * c : q * c + c]
+            o = line[ox * c : ox * c + c]
+            for ch in range(c):
+                o[ch] = w00 * t0[ch] + w01 * t1[ch] + w10 * b0[ch] + w11 * b1[ch]
+        dst = out[oy]
+        if bf16:
+            for ox in range(2 * w):
+                src_bits = line_bits[ox * c : ox * c + c]
+                d_row = dst[ox]
+                for ch in range(c):
+                    d_row[ch] = _to_bf16(src_bits[ch])
+        else:
+            for ox in range(2 * w):
+                d_row = dst[ox]
+                src_f = line[ox * c : ox * c + c]
+                for ch in range(c):
+                    d_row[ch] = src_f[ch]
+        dst[:, c:] = skip[oy]
