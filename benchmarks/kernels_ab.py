@@ -10,12 +10,13 @@ the minimum and median over the rounds, per variant and per stage (``stage_secon
 
 Variants:
 
-* ``reference``: the completion's refinement input by torch in bands and its decoders'
-  upsampling by ``interpolate`` + ``cat`` (``CompletionNet.engine = "torch"`` on the inference
-  copy), the convex weights made whole and
+* ``reference``: the networks' inputs by ``_to_tensor`` and the normalisation, the completion's
+  refinement input by torch in bands and its decoders' upsampling by ``interpolate`` + ``cat``
+  (``CompletionNet.engine = "torch"`` on the inference copy), the convex weights made whole and
   laid out before the upsampling (``convex_upsample2(x, _upweights(x2))``), the sub-pixel fit by
   OpenCV (``refine_subpixel(engine="opencv")``);
-* ``compiled``: the defaults (``completion_kernel``, the banded upsampling, ``subpixel_kernel``).
+* ``compiled``: the defaults (``input_kernel``, ``completion_kernel``, the banded upsampling,
+  ``subpixel_kernel``).
 
 Both give the same maps to float rounding (tests: ``test_completion_model``, ``test_subpixel``);
 the JSON has the largest difference of the left maps and the share of pixels off by more than
@@ -32,9 +33,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 from speed_pipeline import clip_frame
 
-from stereo2view.disparity import subpixel
+from stereo2view.disparity import learned, subpixel
 from stereo2view.disparity.base import create_backend
 from stereo2view.disparity.model import completion
 from stereo2view.disparity.vertical import fit_row_offset
@@ -64,11 +66,18 @@ def main() -> None:
     def opencv_fit(*args, **kwargs):
         return compiled_fit(*args, **{**kwargs, "engine": "opencv"})
 
+    compiled_inputs = learned._network_inputs
+
+    def torch_inputs(img, divisor, mean, std, dtype):  # the steps the compiled pass replaces
+        t = learned._to_tensor(img, divisor)
+        return t, (t - mean).div_(std).to(dtype).contiguous(memory_format=torch.channels_last)
+
     def use(variant: str) -> None:
         ref = variant == "reference"
         fast.engine = "torch" if ref else "auto"
         completion.CompletionNet._upsample_banded = whole if ref else banded  # type: ignore[method-assign]
         subpixel.refine_subpixel = opencv_fit if ref else compiled_fit
+        learned._network_inputs = torch_inputs if ref else compiled_inputs
 
     variants = ("reference", "compiled")
     totals: dict[str, list[float]] = {v: [] for v in variants}

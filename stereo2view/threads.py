@@ -15,13 +15,14 @@ import contextlib
 import logging
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 
 log = logging.getLogger(__name__)
 
-__all__ = ["default_threads", "thread_limits", "limit_this_thread"]
+__all__ = ["default_threads", "thread_limits", "limit_this_thread", "split_rows"]
 
 
 def default_threads() -> int:
@@ -30,6 +31,18 @@ def default_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def split_rows(fn: Callable[[int, int], None], rows: int, threads: int) -> None:
+    """``fn(y0, y1)`` over ``[0, rows)`` in ``threads`` contiguous parts, side by side (for
+    compiled kernels that release the GIL)."""
+    parts = max(1, min(threads, rows))
+    bounds = [rows * i // parts for i in range(parts + 1)]
+    if parts == 1:
+        fn(0, rows)
+        return
+    with ThreadPoolExecutor(parts) as pool:
+        list(pool.map(lambda i: fn(bounds[i], bounds[i + 1]), range(parts)))
 
 
 def limit_this_thread(n: int) -> None:

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 
 from ..errors import S2VError
 from ..temporal_prior import TemporalPrior
+from ..threads import split_rows
 from ..types import Disparity, DisparityRange, StereoPair
 from .base import register_backend
 from .borders import flat_margin
@@ -80,6 +81,30 @@ def _to_tensor(img: np.ndarray, divisor: int) -> torch.Tensor:
     h, w = t.shape[-2:]
     ph, pw = (-h) % divisor, (-w) % divisor
     return F.pad(t, (0, pw, 0, ph), mode="replicate") if ph or pw else t
+
+
+def _network_inputs(
+    img: np.ndarray, divisor: int, mean: torch.Tensor, std: torch.Tensor, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(_to_tensor(img, divisor), ((that - mean) / std)`` in ``dtype``, channels-last``)`` in one
+    compiled pass (:mod:`.model.input_kernel`; the same values bit for bit): the padded ``[0, 1]``
+    image the completion reads and the feature stem's input. ``dtype``: float32 or bfloat16."""
+    from .model.input_kernel import input_kernel  # numba: compiled (or loaded from its cache) on first use
+
+    h, w = img.shape[:2]
+    hp, wp = h + (-h) % divisor, w + (-w) % divisor
+    src = np.ascontiguousarray(img, dtype=np.float32)
+    planes = torch.empty(1, 3, hp, wp, dtype=torch.float32)
+    normed = torch.empty(1, hp, wp, 3, dtype=dtype)
+    bf16 = dtype == torch.bfloat16
+    out = normed.view(torch.int16).numpy().view(np.uint16) if bf16 else normed.numpy()
+    m, s = (t.detach().float().reshape(3).numpy() for t in (mean, std))
+
+    def rows(y0: int, y1: int) -> None:
+        input_kernel(src, m, s, bf16, y0, y1, planes[0].numpy(), out[0])
+
+    split_rows(rows, hp, torch.get_num_threads())
+    return planes, normed.permute(0, 3, 1, 2)
 
 
 @register_backend("semidense")
@@ -353,10 +378,16 @@ class LearnedBackend:
         """Both ``(h, W, 3)`` views as tensors padded to the net's divisor and their stage-1
         float32 features: ``(lt, rt, fl, fr)``; on the CPU the folded copy runs (``self.fused``)."""
         div = self.net.divisor
-        lt = _to_tensor(left, div).to(self.device)
-        rt = _to_tensor(right, div).to(self.device)
         s1 = self.net.stage1
         fused = self.fused
+        if fused and s1._fast_dtype in (torch.float32, torch.bfloat16):  # the folded copy, on the CPU
+            # both tensors of each view in one pass (the same values)
+            (lt, xl), (rt, xr) = (
+                _network_inputs(v, div, s1.mean, s1.std, s1._fast_dtype) for v in (left, right)
+            )
+            return lt, rt, s1._fast(xl).float(), s1._fast(xr).float()
+        lt = _to_tensor(left, div).to(self.device)
+        rt = _to_tensor(right, div).to(self.device)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16 and not fused):
             fl = s1._extract_fused(lt) if fused else s1.extract(lt)
             fr = s1._extract_fused(rt) if fused else s1.extract(rt)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from stereo2view.disparity.base import create_backend, list_backends
 from stereo2view.disparity.learned import resolve_device
@@ -402,3 +403,25 @@ def test_the_sub_pixel_polish_moves_a_known_map_toward_the_pair_and_can_be_switc
     np.testing.assert_array_equal(backend.estimate(pair, r).left, np.float32(true_d + 0.4))
     with pytest.raises(ValueError, match="smooth"):
         create_backend("learned", device="cpu", smooth=-1)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_the_compiled_network_inputs_equal_the_torch_steps_bit_for_bit(dtype):
+    """One pass gives the padded [0, 1] planes and the feature stem's normalised channels-last
+    input that ``_to_tensor`` and the normalisation give: NaN, infinities, values outside [0, 1]
+    and the replicated padding included."""
+    from stereo2view.disparity.learned import _network_inputs, _to_tensor
+    from stereo2view.disparity.model.semidense import SemiDenseNet
+
+    rng = np.random.default_rng(3)
+    img = rng.uniform(-0.2, 1.2, (37, 45, 3)).astype(np.float32)
+    img[3, 4] = (np.nan, np.inf, -np.inf)
+    img[5, 6, 0] = -0.0
+    net = SemiDenseNet()
+    planes, normed = _network_inputs(img, 16, net.mean, net.std, dtype)
+    want = _to_tensor(img, 16)
+    assert planes.shape == want.shape == (1, 3, 48, 48)
+    torch.testing.assert_close(planes, want, rtol=0, atol=0)
+    ref = (want - net.mean).div_(net.std).to(dtype).contiguous(memory_format=torch.channels_last)
+    assert normed.dtype == dtype and normed.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(normed.float(), ref.float())

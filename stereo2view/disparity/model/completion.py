@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ...threads import split_rows
 from ..postprocess import bordering_valid, row_fill
 from .features import ResBlock, conv_bn, fused_copy
 
@@ -218,7 +219,7 @@ def _up2_cat_applies(r: torch.Tensor, skip: torch.Tensor) -> bool:
 def _up2_cat_compiled(r: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
     """``cat([interpolate(r, scale_factor=2, bilinear), skip], 1)`` by
     :func:`.completion_kernel.up2_cat_kernel`, channels-last in ``r``'s dtype."""
-    from .completion_kernel import split_rows, up2_cat_kernel  # numba: compiled or cached on first use
+    from .completion_kernel import up2_cat_kernel  # numba: compiled or cached on first use
 
     b, c, h, w = r.shape
     bf16 = r.dtype == torch.bfloat16
@@ -525,7 +526,7 @@ def _refine_input_compiled(
     the warp errors and the image, bias included; ``slope``: its activation's): ``(B, C + S, H/2,
     W/2)`` in ``x2``'s dtype (float32 or bf16), channels-last. ``img``/``other`` ``(B, 3, H, W)``
     normalised, ``d_full`` ``(B, 1, H, W)`` px, ``x2`` ``(B, S, H/2, W/2)``."""
-    from .completion_kernel import refine_input_kernel, split_rows  # numba: compiled or cached on first use
+    from .completion_kernel import refine_input_kernel  # numba: compiled or cached on first use
 
     b, _, h, w = img.shape
     c_out = conv.out_channels

@@ -12,30 +12,17 @@ Also :func:`up2_cat_kernel`: a decoder's bilinear 2x upsampling and its concaten
 skip features in one pass (torch makes the upsampled tensor, then copies it and the skip).
 
 Each kernel fills the rows ``[y0, y1)`` of its output and releases the GIL: callers split the rows
-over threads (:func:`split_rows`).
+over threads (:func:`stereo2view.threads.split_rows`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
 
-__all__ = ["refine_input_kernel", "split_rows", "up2_cat_kernel"]
-
-
-def split_rows(fn: Callable[[int, int], None], rows: int, threads: int) -> None:
-    """``fn(y0, y1)`` over ``[0, rows)`` in ``threads`` contiguous parts, side by side."""
-    parts = max(1, min(threads, rows))
-    bounds = [rows * i // parts for i in range(parts + 1)]
-    if parts == 1:
-        fn(0, rows)
-        return
-    with ThreadPoolExecutor(parts) as pool:
-        list(pool.map(lambda i: fn(bounds[i], bounds[i + 1]), range(parts)))
+__all__ = ["refine_input_kernel", "up2_cat_kernel"]
 
 
 @njit(cache=True, nogil=True, inline="always")
