@@ -14,12 +14,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .completion_kernel import _to_bf16
+
 __all__ = ["input_kernel"]
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _to_bf16(bits):
-    return np.uint16((bits + np.uint32(0x7FFF) + ((bits >> np.uint32(16)) & np.uint32(1))) >> np.uint32(16))
 
 
 @njit(cache=True, nogil=True)
