@@ -32,6 +32,7 @@ from .borders import flat_margin
 from .clock import StageClock
 from .edge_median import edge_weighted_median_views
 from .lr_maps import confidence_from_lr_torch, fill_inconsistent, median_torch
+from .model.completion import kernel_array
 from .model.full import semi_dense_masks
 from .model.precision import inference_dtype, resolve_bf16
 from .model.semidense import (
@@ -97,7 +98,7 @@ def _network_inputs(
     planes = torch.empty(1, 3, hp, wp, dtype=torch.float32)
     normed = torch.empty(1, hp, wp, 3, dtype=dtype)
     bf16 = dtype == torch.bfloat16
-    out = normed.view(torch.int16).numpy().view(np.uint16) if bf16 else normed.numpy()
+    out = kernel_array(normed)
     m, s = (t.detach().float().reshape(3).numpy() for t in (mean, std))
 
     def rows(y0: int, y1: int) -> None:

@@ -216,6 +216,12 @@ def _up2_cat_applies(r: torch.Tensor, skip: torch.Tensor) -> bool:
     )
 
 
+def kernel_array(t: torch.Tensor) -> np.ndarray:
+    """A CPU tensor as the array a compiled kernel reads or writes in place: bf16 as its bit
+    patterns (uint16), other dtypes as they are."""
+    return t.view(torch.int16).numpy().view(np.uint16) if t.dtype == torch.bfloat16 else t.numpy()
+
+
 def _up2_cat_compiled(r: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
     """``cat([interpolate(r, scale_factor=2, bilinear), skip], 1)`` by
     :func:`.completion_kernel.up2_cat_kernel`, channels-last in ``r``'s dtype."""
@@ -224,8 +230,7 @@ def _up2_cat_compiled(r: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
     b, c, h, w = r.shape
     bf16 = r.dtype == torch.bfloat16
     out = torch.empty(b, 2 * h, 2 * w, c + skip.shape[1], dtype=r.dtype)
-    as_np = (lambda t: t.view(torch.int16).numpy().view(np.uint16)) if bf16 else (lambda t: t.numpy())
-    src, sk, dst = (as_np(t) for t in (r.permute(0, 2, 3, 1), skip.permute(0, 2, 3, 1), out))
+    src, sk, dst = (kernel_array(t) for t in (r.permute(0, 2, 3, 1), skip.permute(0, 2, 3, 1), out))
     for i in range(b):
 
         def rows(y0: int, y1: int, i: int = i) -> None:
@@ -540,8 +545,7 @@ def _refine_input_compiled(
     # (B, h2, w2, S) views of x2 and of the output (channels-last); bf16 as its bit patterns
     skip = x2.permute(0, 2, 3, 1).contiguous()
     out = torch.empty(b, h // 2, w // 2, c_out + x2.shape[1], dtype=x2.dtype)
-    as_np = (lambda t: t.view(torch.int16).numpy().view(np.uint16)) if bf16 else (lambda t: t.numpy())
-    skip_np, out_np = as_np(skip), as_np(out)
+    skip_np, out_np = kernel_array(skip), kernel_array(out)
     for i in range(b):
 
         def rows(y0: int, y1: int, i: int = i) -> None:
