@@ -38,7 +38,7 @@ from stereo2view.evaluation.temporal import (
 from stereo2view.io.source import open_stereo_source
 from stereo2view.synthesis.views import synthesize_views
 from stereo2view.synthetic import moving_layers_sequence
-from stereo2view.temporal import TemporalFilter
+from stereo2view.temporal import MotionTracker, TemporalFilter
 from stereo2view.temporal_prior import PriorChain
 from stereo2view.types import DisparityRange, StereoPair
 
@@ -74,14 +74,24 @@ def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
             raw.append(backend.estimate(p, drange))
         est_s = (time.perf_counter() - t0) / len(pairs)
         prior = getattr(backend, "temporal_prior", False)
-        chained = {f: chained_estimates(backend, pairs, drange, f) for f in (True, False)} if prior else None
+        # One flow per frame for the chain and the filter, as in the pipeline.
+        motions = {
+            f: [tracker.step(p) for p in pairs]
+            for f, tracker in ((f, MotionTracker(f)) for f in (True, False))
+        }
+        chained = (
+            {f: chained_estimates(backend, pairs, drange, motions[f]) for f in (True, False)}
+            if prior
+            else None
+        )
         for label, cfg in SETTINGS.items():
             if cfg is not None and not cfg.prior and chained is None:
                 continue  # the same as "on" for a backend without a prior
             filt = TemporalFilter(cfg) if cfg is not None else None
             ests = chained[cfg.flow] if cfg is not None and cfg.prior and chained is not None else raw
             t0 = time.perf_counter()
-            disps = [filt(p, d) if filt else d for p, d in zip(pairs, ests, strict=True)]
+            ms = motions[cfg.flow] if cfg is not None else motions[False]
+            disps = [filt(p, d, m) if filt else d for p, d, m in zip(pairs, ests, ms, strict=True)]
             filt_ms = 1000 * (time.perf_counter() - t0) / len(pairs)
             lefts = [d.left for d in disps]
             views = [synthesize_views(p, d, [0.5])[0].image * 255 for p, d in zip(pairs, disps, strict=True)]
@@ -97,14 +107,14 @@ def run_clip(pairs, drange, backends, gts=None, static=None, pan=0.0) -> dict:
     return res
 
 
-def chained_estimates(backend, pairs, drange, flow: bool) -> list:
+def chained_estimates(backend, pairs, drange, motions) -> list:
     """Each frame estimated with the previous one's maps as its prior (what the pipeline does
-    with the temporal filter on; ``flow``: motion-compensated)."""
-    chain, out = PriorChain(flow=flow), []
-    for p in pairs:
-        disp, carry = backend.estimate_with_carry(p, drange, chain.prior(p))
+    with the temporal filter on; ``motions``: each frame's, from a ``MotionTracker``)."""
+    chain, out = PriorChain(), []
+    for p, m in zip(pairs, motions, strict=True):
+        disp, carry = backend.estimate_with_carry(p, drange, chain.prior(p, m))
         out.append(disp)
-        chain.update(p, carry)
+        chain.update(p, carry, m)
     return out
 
 

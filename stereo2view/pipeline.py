@@ -43,7 +43,7 @@ from .outputs import Frame, OutputPlan, Sink, input_image_ext, output_stem, plan
 from .sinks import open_sinks, settings_hash
 from .stages import OrderedWorker, prefetch
 from .synthesis.views import synthesize_views
-from .temporal import TemporalFilter
+from .temporal import Motion, MotionTracker, TemporalFilter
 from .temporal_prior import PriorChain
 from .threads import limit_this_thread, thread_limits
 from .types import Disparity, DisparityRange, StereoPair
@@ -466,6 +466,8 @@ class _Loop:
             else None
         )
         self.chained: int | None = None  # the position whose maps the chain holds
+        # One dense flow per frame, for the filter, its warm-up copies and the chain alike.
+        self.tracker = MotionTracker(cfg.temporal.flow) if tfilter is not None else None
 
     def run(
         self,
@@ -517,7 +519,7 @@ class _Loop:
                     stopped = True
                     break
                 if p < start:  # warm-up only: the temporal filter's history before a segment
-                    self.raw(p, pair)
+                    self.warm(p, pair)
                 else:
                     disp = self.estimate(p, pair)
                     writer.submit(self.write, p, pair, disp)
@@ -536,24 +538,38 @@ class _Loop:
             raise S2VError("no frames decoded (check --start/--frames/--step against the input)")
         return p
 
-    def raw(self, p: int, pair: StereoPair) -> Disparity:
-        """The backend's disparity of ``pair`` (position ``p``), fed to the filters that warm up
-        for the segment starts within ``warmup`` frames after it."""
+    def _motion(self, pair: StereoPair) -> Motion | None:
+        """The frame's flow to the one before (every frame once, in order; with the filter only)."""
+        if self.tracker is None:
+            return None
+        t = time.perf_counter()
+        motion = self.tracker.step(pair)
+        self.seconds["disparity"] += time.perf_counter() - t
+        return motion
+
+    def warm(self, p: int, pair: StereoPair) -> None:
+        """Position ``p`` before the first written one: it only warms the filters and the chain."""
+        self.raw(p, pair, self._motion(pair))
+
+    def raw(self, p: int, pair: StereoPair, motion: Motion | None) -> Disparity:
+        """The backend's disparity of ``pair`` (position ``p``; ``motion``: its flow, from
+        :meth:`_motion`), fed to the filters that warm up for the segment starts within
+        ``warmup`` frames after it."""
         t = time.perf_counter()
         if self.chain is None:
             disp = self.backend.estimate(pair, self.drange)
         else:
             restart = (p + self.warmup) % self.cfg.resume.segment_frames == 0 or self.chained != p - 1
-            prior = None if restart else self.chain.prior(pair)
+            prior = None if restart else self.chain.prior(pair, motion)
             disp, carry = self.backend.estimate_with_carry(pair, self.drange, prior)
-            self.chain.update(pair, carry)
+            self.chain.update(pair, carry, motion)
             self.chained = p
         if self.tfilter is not None:
             n = self.cfg.resume.segment_frames
             for s in range((p // n + 1) * n, p + self.warmup + 1, n):
                 if s not in self.warmers:
                     self.warmers[s] = TemporalFilter(self.tfilter.cfg)
-                self.warmers[s](pair, disp)  # its state is what counts, not this frame's output
+                self.warmers[s](pair, disp, motion)  # its state is what counts, not this frame's output
         self.seconds["disparity"] += time.perf_counter() - t
         return disp
 
@@ -568,10 +584,11 @@ class _Loop:
         skip = bool(self.sinks) and all(s.done(p) for s in self.sinks)
         if skip and self.tfilter is None:
             return None
-        disp = self.raw(p, pair)
+        motion = self._motion(pair)
+        disp = self.raw(p, pair, motion)
         t1 = time.perf_counter()
         if self.tfilter is not None:
-            disp = self.tfilter(pair, disp)
+            disp = self.tfilter(pair, disp, motion)
         self.seconds["disparity"] += time.perf_counter() - t1
         return None if skip else disp
 

@@ -15,8 +15,10 @@ so a static, confidently estimated pixel is an exponential moving average with n
 whose mean change exceeds ``cut`` (a shot cut, a flash) drops the whole history.
 
 Camera motion (``flow``, on by default): the history is motion-compensated with dense optical flow
-(OpenCV DIS, preset FAST, computed on the left view at most ``_FLOW_MAX_WIDTH`` px wide) from the
-new frame to the previous one; the right map uses the same flow. Per pixel, the compensated
+(OpenCV DIS, preset FAST, computed on the left view's blurred channel mean at most
+``_FLOW_MAX_WIDTH`` px wide) from the new frame to the previous one; the right map uses the same
+flow. :class:`MotionTracker` computes it once a frame (:class:`Motion`), and the pipeline hands
+that to the filter, its warm-up copies and the learned backends' prior chain alike. Per pixel, the compensated
 history is used only where it matches the new image better than the uncompensated one by the
 factor ``flow_select`` (7x7 mean of the colour residual), so static content keeps its history
 unresampled and flow noise cannot blur it; the change test above then gates what remains, so a
@@ -32,20 +34,23 @@ it at shot cuts and at every output segment boundary, so resumed runs are bit-id
 
 from __future__ import annotations
 
+import functools
 import logging
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
 import numpy as np
 
 from .config import TemporalConfig
+from .threads import in_parallel
 from .types import Disparity, StereoPair
 
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "Motion",
+    "MotionTracker",
     "TemporalFilter",
     "flow_to_previous",
     "intensity_change",
@@ -117,125 +122,191 @@ def flow_to_previous(dis: Any, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
     )
     f = dis.calc(a, b, None)  # (h/k, w/k, 2): cur(x) ~ prev(x + f)
     if k > 1:
-        f = cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR) * np.float32(w / small[0])
+        f = cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR)
+        f *= np.float32(w / small[0])
+    else:
+        f = np.asarray(f, np.float32)  # a new array each call
+    f += _pixel_grid(h, w)
+    return f
+
+
+@functools.lru_cache(maxsize=2)
+def _pixel_grid(h: int, w: int) -> np.ndarray:
+    """``(H, W, 2)`` float32 ``(x, y)`` of every pixel (read only: shared by the flows)."""
     xx, yy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    return np.dstack([xx + f[..., 0], yy + f[..., 1]])
+    grid = np.dstack([xx, yy])
+    grid.flags.writeable = False
+    return grid
 
 
-class _Side:
-    """State of one map (left or right): blurred grey image, filtered disparity, history weight."""
+@dataclass(frozen=True)
+class Motion:
+    """The dense flow of frame number ``seq`` of a :class:`MotionTracker` to the frame it saw
+    before (``previous``; ``None``: none, or another size): ``flow`` ``(H, W, 2)`` float32, a
+    :func:`flow_to_previous` map, ``None`` with ``previous``, or when the tracker's flow is off."""
 
-    def __init__(self) -> None:
-        self.grey: np.ndarray | None = None
-        self.d: np.ndarray | None = None
-        self.w: np.ndarray | None = None
+    seq: int
+    previous: int | None
+    flow: np.ndarray | None
 
-    def step(
-        self,
-        grey: np.ndarray,
-        d: np.ndarray,
-        conf: np.ndarray,
-        cfg: TemporalConfig,
-        cut: bool,
-        flow: np.ndarray | None,
-        warped_grey: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """The filtered map of this frame (module docstring); ``warped_grey``: the previous
-        ``grey`` already remapped by ``flow``, when the caller has it."""
-        c = np.maximum(conf, _CONF_FLOOR)
-        if cut or self.grey is None or self.grey.shape != grey.shape:
-            self.grey, self.d, self.w = grey, d.copy(), np.minimum(c, cfg.memory)
-            return d
-        g_prev, d_prev, w_prev = self.grey, self.d, self.w
-        assert d_prev is not None and w_prev is not None  # set together with self.grey
-        if flow is not None:  # history warped onto the new frame's pixels
-            g_f = (
-                warped_grey
-                if warped_grey is not None
-                else cv2.remap(g_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            )
-            d_f = cv2.remap(d_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            w_f = cv2.remap(
-                w_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
-            )
-            if cfg.flow_select:
-                # Per pixel, the history that matches the new image better: motion-compensated or
-                # as it was (static content keeps its unresampled history; flow noise cannot blur it).
-                r0 = local_residual(grey, g_prev)
-                rf = local_residual(grey, g_f)
-                keep = (rf * np.float32(cfg.flow_select) >= r0).view(np.uint8)
-                # The warped arrays are this frame's own: the history as it was goes into them
-                # where it matches better (the previous state is never written).
-                for src, dst in ((g_prev, g_f), (d_prev, d_f), (w_prev, w_f)):
-                    cv2.copyTo(src, keep, dst)
-                g_prev, d_prev, w_prev = g_f, d_f, w_f
-            else:
-                g_prev, d_prev, w_prev = g_f, d_f, w_f
-        change = _change(grey, g_prev)
-        z = np.square(change * np.float32(1.0 / cfg.change))
-        if cfg.jump > 0:  # a disparity step the image did not show (low contrast edge): trust it
-            jump = cv2.medianBlur(np.ascontiguousarray(d - d_prev, np.float32), 5)  # isolated outliers pass
-            z += np.square(jump * np.float32(1.0 / cfg.jump))
-        s = np.exp(np.float32(-0.5) * z)
-        h = s * w_prev
-        out = ((h * d_prev + c * d) / (h + c)).astype(np.float32)
-        self.grey, self.d, self.w = grey, out, np.minimum(h + c, np.float32(cfg.memory))
-        return out
+
+class MotionTracker:
+    """One dense flow per frame for every consumer (the temporal filter, its warm-up copies and
+    :class:`~stereo2view.temporal_prior.PriorChain`): ``motion = tracker.step(pair)`` once per
+    frame, in order, then hand ``motion`` to each. ``flow=False``: no flow (``Motion.flow`` None).
+    The flow is that of the left view's channel mean blurred with sigma 1 px (grain matters less
+    to it), new frame -> previous one."""
+
+    def __init__(self, flow: bool = True) -> None:
+        self.flow = flow
+        self._dis: Any = None
+        self._prev: np.ndarray | None = None
+        self._seq = -1
+
+    def step(self, pair: StereoPair) -> Motion:
+        grey = cv2.GaussianBlur(mean_grey(pair.left), (0, 0), 1.0)
+        prev, self._prev = self._prev, grey
+        self._seq += 1
+        if prev is None or prev.shape != grey.shape:
+            return Motion(self._seq, None, None)
+        flow = None
+        if self.flow:
+            if self._dis is None:
+                self._dis = new_flow_estimator()
+            flow = flow_to_previous(self._dis, grey, prev)
+        return Motion(self._seq, self._seq - 1, flow)
+
+
+_State = tuple[np.ndarray, np.ndarray, np.ndarray]  # a map's grey image, filtered map, history weight
+
+
+def _step(
+    state: _State,
+    image: np.ndarray,
+    d: np.ndarray,
+    conf: np.ndarray,
+    cfg: TemporalConfig,
+    flow: np.ndarray | None,
+    compiled: bool,
+) -> tuple[np.ndarray, _State, float]:
+    """One map's filtered estimate (module docstring) from its view ``image``, its new state, and
+    the L1 norm of the new blurred image against the (motion-compensated) previous one, which the
+    cut test reads.
+    ``compiled``: the last step, the blend, by :func:`.temporal_kernel.blend` (one pass; numpy's
+    dozen passes are the reference), except with the disparity-jump test."""
+    g_prev, d_prev, w_prev = state
+    grey = _grey(image, cfg.blur)
+    if flow is not None:  # history warped onto the new frame's pixels
+        g_f = cv2.remap(g_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        d_f = cv2.remap(d_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        w_f = cv2.remap(w_prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        l1 = cv2.norm(grey, g_f, cv2.NORM_L1)
+        if cfg.flow_select:
+            # Per pixel, the history that matches the new image better: motion-compensated or
+            # as it was (static content keeps its unresampled history; flow noise cannot blur it).
+            r0 = local_residual(grey, g_prev)
+            rf = local_residual(grey, g_f)
+            keep = (rf * np.float32(cfg.flow_select) >= r0).view(np.uint8)
+            # The warped arrays are this frame's own: the history as it was goes into them
+            # where it matches better (the previous state is never written).
+            for src, dst in ((g_prev, g_f), (d_prev, d_f), (w_prev, w_f)):
+                cv2.copyTo(src, keep, dst)
+        g_prev, d_prev, w_prev = g_f, d_f, w_f
+    else:
+        l1 = cv2.norm(grey, g_prev, cv2.NORM_L1)
+    change = _change(grey, g_prev)
+    if compiled and cfg.jump == 0:
+        from .temporal_kernel import blend
+
+        h, w = d.shape
+        d, conf = (np.ascontiguousarray(a, np.float32) for a in (d, conf))
+        out, w_new = np.empty((h, w), np.float32), np.empty((h, w), np.float32)
+        blend(change, d, conf, d_prev, w_prev, 1.0 / cfg.change, _CONF_FLOOR, cfg.memory, 0, h, out, w_new)
+        return out, (grey, out, w_new), float(l1)
+    c = np.maximum(conf, _CONF_FLOOR)
+    z = np.square(change * np.float32(1.0 / cfg.change))
+    if cfg.jump > 0:  # a disparity step the image did not show (low contrast edge): trust it
+        jump = cv2.medianBlur(np.ascontiguousarray(d - d_prev, np.float32), 5)  # isolated outliers pass
+        z += np.square(jump * np.float32(1.0 / cfg.jump))
+    s = np.exp(np.float32(-0.5) * z)
+    h = s * w_prev
+    out = ((h * d_prev + c * d) / (h + c)).astype(np.float32)
+    return out, (grey, out, np.minimum(h + c, np.float32(cfg.memory))), float(l1)
 
 
 class TemporalFilter:
     """Causal, confidence-weighted temporal filter of :class:`Disparity` values (module docstring).
 
     Call it once per frame in order: ``disp = filt(pair, disp)``. :meth:`reset` starts afresh.
-    ``cuts``: how many frames were detected as cuts (history dropped).
+    ``cuts``: how many frames were detected as cuts (history dropped). ``engine``: ``"auto"``
+    (the blend compiled, :mod:`.temporal_kernel`) or ``"numpy"`` (the reference).
     """
 
-    def __init__(self, cfg: TemporalConfig | None = None) -> None:
+    def __init__(self, cfg: TemporalConfig | None = None, engine: str = "auto") -> None:
+        if engine not in ("auto", "numpy"):
+            raise ValueError(f"engine must be 'auto' or 'numpy', got {engine!r}")
         self.cfg = cfg or TemporalConfig(mode="on")
-        self._left, self._right = _Side(), _Side()
-        self._prev_left: np.ndarray | None = None
-        self._dis: Any = None  # cv2 DIS optical flow, created on first use
+        self.engine = engine
+        self._tracker = MotionTracker(self.cfg.flow)  # used when the caller hands no motion
         self.cuts = 0
+        self.reset()
 
     def reset(self) -> None:
         """Forget the history (the next frame is passed through unchanged)."""
-        self._left, self._right = _Side(), _Side()
-        self._prev_left = None
+        self._left: _State | None = None
+        self._right: _State | None = None
+        self._seq: int | None = None  # the motion number of the last frame (its history's frame)
 
-    def _flow(self, cur: np.ndarray) -> np.ndarray | None:
-        """``(H, W, 2)`` float32 map: new-frame pixel -> its position in the previous frame."""
-        if not self.cfg.flow or self._prev_left is None or self._prev_left.shape != cur.shape:
-            return None
-        if self._dis is None:
-            self._dis = new_flow_estimator()
-        return flow_to_previous(self._dis, cur, self._prev_left)
-
-    def __call__(self, pair: StereoPair, disp: Disparity) -> Disparity:
+    def __call__(self, pair: StereoPair, disp: Disparity, motion: Motion | None = None) -> Disparity:
+        """The filtered ``disp`` of ``pair``. ``motion``: this frame's from a
+        :class:`MotionTracker` that sees every frame (the pipeline's: one flow per frame for all
+        its consumers); ``None``: the filter tracks the frames it is given itself. A motion whose
+        previous frame is not this filter's last one is used without its flow."""
         if disp.shape != (pair.height, pair.width):
             raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
+        if motion is None:
+            if self._seq is None:  # restarted: no flow to a frame before the restart
+                self._tracker = MotionTracker(self.cfg.flow)
+            motion = self._tracker.step(pair)
         cfg = self.cfg
-        gl, gr = _grey(pair.left, cfg.blur), _grey(pair.right, cfg.blur)
-        cur_grey = mean_grey(pair.left)
-        flow = self._flow(cur_grey)
-        cut = False
-        warped = None
-        if self._left.grey is not None and self._left.grey.shape == gl.shape:
-            prev = self._left.grey
-            if flow is not None:
-                prev = cv2.remap(prev, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                warped = prev
-            mean_change = cv2.norm(gl, prev, cv2.NORM_L1) / gl.size
-            cut = mean_change > cfg.cut
-            if cut:
+        history = (
+            self._left is not None and self._right is not None and self._left[0].shape == pair.left.shape
+        )
+        consecutive = self._seq is not None and motion.previous == self._seq
+        self._seq = motion.seq
+        if history and self.cfg.flow and not consecutive:
+            log.debug(
+                "frame %d: no flow to the filter's last frame; history not motion-compensated", pair.index
+            )
+        flow = motion.flow if consecutive and self.cfg.flow else None
+        out = None
+        if history:
+            assert self._left is not None and self._right is not None
+            compiled = self.engine == "auto"
+            # The two maps side by side (OpenCV, numpy and the kernels release the GIL); the
+            # right map's flow is taken as the left one's (same motion, shifted by the
+            # disparity). The cut test reads the left view's change, known after both ran.
+            state_l, state_r = self._left, self._right
+            (left, left_state, l1), (right, right_state, _) = in_parallel(
+                lambda: _step(state_l, pair.left, disp.left, disp.confidence, cfg, flow, compiled),
+                lambda: _step(state_r, pair.right, disp.right, disp.confidence_right, cfg, flow, compiled),
+            )
+            mean_change = l1 / pair.left.size
+            if mean_change > cfg.cut:
                 self.cuts += 1
                 log.debug(
                     "frame %d: cut (mean change %.3f), temporal history dropped", pair.index, mean_change
                 )
-        # The two maps side by side (OpenCV and numpy release the GIL on arrays this large). The
-        # right map's flow is taken as the left one's (same motion, shifted by the disparity).
-        with ThreadPoolExecutor(2) as pool:
-            job = pool.submit(self._right.step, gr, disp.right, disp.confidence_right, cfg, cut, flow)
-            left = self._left.step(gl, disp.left, disp.confidence, cfg, cut, flow, warped)
-            right = job.result()
-        self._prev_left = cur_grey
-        return replace(disp, left=left, right=right)
+            else:
+                self._left, self._right = left_state, right_state
+                out = replace(disp, left=left, right=right)
+        if out is None:  # no history, or a cut: this frame starts it
+            self._left = _start(_grey(pair.left, cfg.blur), disp.left, disp.confidence, cfg)
+            self._right = _start(_grey(pair.right, cfg.blur), disp.right, disp.confidence_right, cfg)
+            out = disp
+        return out
+
+
+def _start(grey: np.ndarray, d: np.ndarray, conf: np.ndarray, cfg: TemporalConfig) -> _State:
+    """A map's state from its first frame: the estimate as it is, weighted by its confidence."""
+    return grey, d.copy(), np.minimum(np.maximum(conf, _CONF_FLOOR), np.float32(cfg.memory))

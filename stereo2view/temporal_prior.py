@@ -23,15 +23,25 @@ right-referenced, both on the new frame's pixels.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
+import logging
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
-from .temporal import flow_to_previous, intensity_change, local_residual, mean_grey, new_flow_estimator
+from .temporal import (
+    Motion,
+    flow_to_previous,
+    intensity_change,
+    local_residual,
+    mean_grey,
+    new_flow_estimator,
+)
+from .threads import in_parallel
 from .types import StereoPair
+
+log = logging.getLogger(__name__)
 
 __all__ = ["PRIOR_CHANGE", "PriorChain", "TemporalPrior"]
 
@@ -76,7 +86,8 @@ def _grey(img: np.ndarray) -> np.ndarray:
 class PriorChain:
     """Feed it every frame in order: ``prior = chain.prior(pair)`` (``None`` for the first frame
     or after :meth:`reset`), ``disp, carry = backend.estimate_with_carry(pair, drange, prior)``,
-    then ``chain.update(pair, carry)``. Holds the
+    then ``chain.update(pair, carry)`` (with the frame's ``motion`` in both where a
+    :class:`~stereo2view.temporal.MotionTracker` makes it). Holds the
     previous frame's two grey views and two maps (32 MB at 1080p) until :meth:`prior` hands
     them on: a second ``prior()`` before the next ``update()`` gets ``None``. ``flow=False``: no motion
     compensation (the maps stay where they were; the change test drops what moved)."""
@@ -91,6 +102,7 @@ class PriorChain:
     def reset(self) -> None:
         """Forget the previous frame (the next one gets no prior)."""
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._seq: int | None = None  # the motion number update() got with the previous frame
         self._greys: tuple[StereoPair, np.ndarray, np.ndarray] | None = None  # the last prior()'s
 
     def _greys_of(self, pair: StereoPair) -> tuple[np.ndarray, np.ndarray]:
@@ -99,24 +111,36 @@ class PriorChain:
             self._greys = (pair, _grey(pair.left), _grey(pair.right))
         return self._greys[1], self._greys[2]
 
-    def update(self, pair: StereoPair, carry: TemporalPrior) -> None:
+    def update(self, pair: StereoPair, carry: TemporalPrior, motion: Motion | None = None) -> None:
         """Keep ``pair``'s grey views and the maps the backend hands on for it (``carry``, on
         ``pair``'s pixels: :meth:`LearnedBackend.estimate_with_carry
-        <stereo2view.disparity.learned.LearnedBackend.estimate_with_carry>`)."""
+        <stereo2view.disparity.learned.LearnedBackend.estimate_with_carry>`); ``motion``: the
+        pair's, when the next :meth:`prior` gets the next frame's from the same tracker."""
         if carry.shape != (pair.height, pair.width):
             raise ValueError(f"maps {carry.shape} do not match the pair {pair.height}x{pair.width}")
         self._prev = (*self._greys_of(pair), carry.left, carry.right)
+        self._seq = None if motion is None else motion.seq
         self._greys = None
 
-    def prior(self, pair: StereoPair) -> TemporalPrior | None:
+    def prior(self, pair: StereoPair, motion: Motion | None = None) -> TemporalPrior | None:
         """The previous maps carried onto ``pair``'s pixels, or ``None`` (no previous frame, or
-        one of another size)."""
+        one of another size). ``motion``: the pair's from a
+        :class:`~stereo2view.temporal.MotionTracker` (the pipeline's, whose flow the temporal
+        filter uses too), used where its previous frame is the one :meth:`update` got with its
+        motion; ``None``: the chain's own flow of its blurred left greys."""
         if self._prev is None or self._prev[0].shape != (pair.height, pair.width):
             return None
         g_l0, g_r0, d_l0, d_r0 = self._prev
         g_l, g_r = self._greys_of(pair)
         flow = None
-        if self.flow:
+        if self.flow and motion is not None:
+            if motion.previous is not None and motion.previous == self._seq:
+                flow = motion.flow
+            else:
+                log.debug(
+                    "frame %d: no flow to the chain's last frame; prior not motion-compensated", pair.index
+                )
+        elif self.flow:
             if self._dis is None:
                 self._dis = new_flow_estimator()
             flow = flow_to_previous(self._dis, g_l, g_l0)
@@ -140,8 +164,7 @@ class PriorChain:
 
         # The two maps side by side: OpenCV's calls release the GIL, and most of them run on one
         # thread at this size.
-        with ThreadPoolExecutor(2) as pool:
-            right = pool.submit(carried, g_r0, g_r, d_r0)
-            prior = TemporalPrior(carried(g_l0, g_l, d_l0), right.result())
+        left, right = in_parallel(lambda: carried(g_l0, g_l, d_l0), lambda: carried(g_r0, g_r, d_r0))
+        prior = TemporalPrior(left, right)
         self._prev = None  # handed on: not held while the frame is estimated (peak memory)
         return prior

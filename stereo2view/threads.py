@@ -15,14 +15,54 @@ import contextlib
 import logging
 import os
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import cv2
 
 log = logging.getLogger(__name__)
 
-__all__ = ["default_threads", "thread_limits", "limit_this_thread", "split_rows"]
+__all__ = ["default_threads", "thread_limits", "limit_this_thread", "in_parallel", "split_rows"]
+
+# Threads for the work a frame's stages run side by side (two views, two halves of the rows):
+# started once and kept (starting two threads for each of some 50 parallel steps a frame cost
+# 0.4 ms each, several ms on busy cores). Both stages that run at once (the disparity and the
+# writer thread) may use them; calls from these threads run inline (no nesting, no deadlock).
+SIDE_WORKERS = 4  # at least; as many as the cores where there are more
+_side_pool: ThreadPoolExecutor | None = None
+_side_lock = threading.Lock()
+_side_local = threading.local()
+
+
+def _mark_side_thread() -> None:
+    _side_local.inside = True
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _side_pool
+    with _side_lock:
+        if _side_pool is None:
+            workers = max(SIDE_WORKERS, default_threads())
+            _side_pool = ThreadPoolExecutor(workers, "s2v-side", initializer=_mark_side_thread)
+        return _side_pool
+
+
+def in_parallel(*calls: Callable[[], Any]) -> list[Any]:
+    """The results of ``calls``, run at once: the first on this thread, the others on the
+    shared side threads (for work that releases the GIL: compiled kernels, OpenCV, numpy on large
+    arrays). From a side thread they run one after another. Every call has finished when this
+    returns or raises (the first exception, in call order, is raised)."""
+    if len(calls) < 2 or getattr(_side_local, "inside", False):
+        return [c() for c in calls]
+    futures = [_pool().submit(c) for c in calls[1:]]
+    try:
+        first = calls[0]()
+    finally:
+        for f in futures:  # all of them finished before anything is raised or returned
+            f.exception()
+    return [first, *(f.result() for f in futures)]
 
 
 def default_threads() -> int:
@@ -38,11 +78,7 @@ def split_rows(fn: Callable[[int, int], None], rows: int, threads: int) -> None:
     compiled kernels that release the GIL)."""
     parts = max(1, min(threads, rows))
     bounds = [rows * i // parts for i in range(parts + 1)]
-    if parts == 1:
-        fn(0, rows)
-        return
-    with ThreadPoolExecutor(parts) as pool:
-        list(pool.map(lambda i: fn(bounds[i], bounds[i + 1]), range(parts)))
+    in_parallel(*(lambda i=i: fn(bounds[i], bounds[i + 1]) for i in range(parts)))
 
 
 def limit_this_thread(n: int) -> None:

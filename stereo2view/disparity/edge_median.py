@@ -12,11 +12,11 @@ taken from the window, never made up: a weighted median, not a blend.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import cv2
 import numpy as np
 from numba import njit
+
+from ..threads import in_parallel
 
 __all__ = ["edge_weighted_median", "edge_weighted_median_views"]
 
@@ -160,7 +160,8 @@ def edge_weighted_median_views(
     min_step: float = 2.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`edge_weighted_median` of both maps side by side, each guided by its own view."""
-    with ThreadPoolExecutor(2) as pool:
-        a = pool.submit(edge_weighted_median, d_left, left, radius, sigma, min_step)
-        b = pool.submit(edge_weighted_median, d_right, right, radius, sigma, min_step)
-        return a.result(), b.result()
+    a, b = in_parallel(
+        lambda: edge_weighted_median(d_left, left, radius, sigma, min_step),
+        lambda: edge_weighted_median(d_right, right, radius, sigma, min_step),
+    )
+    return a, b

@@ -8,13 +8,12 @@ Disparity ``d = x_L - x_R`` px at input resolution; a left-referenced map's matc
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import cv2
 import numpy as np
 import torch
 from numba import njit
 
+from ..threads import in_parallel
 from .model.completion import fill_background_torch
 from .postprocess import FILL_MEDIAN, check_median_ksize
 from .sgbm import SPECKLE_RANGE
@@ -93,9 +92,11 @@ def _lr_errors(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`lr_error_torch` of both views (``margins`` as :func:`fill_inconsistent`'s), side by
     side: the compiled lookup drops the GIL."""
-    with ThreadPoolExecutor(2) as pool:
-        right = pool.submit(lr_error_torch, d_right, d_left, +1, margins[0])
-        return lr_error_torch(d_left, d_right, -1, margins[1]), right.result()
+    left, right = in_parallel(
+        lambda: lr_error_torch(d_left, d_right, -1, margins[1]),
+        lambda: lr_error_torch(d_right, d_left, +1, margins[0]),
+    )
+    return left, right
 
 
 def confidence_from_lr_torch(
@@ -149,15 +150,20 @@ def fill_inconsistent(
     the right side of the left view and the left side of the right view (:mod:`.borders`): a
     match there fails the check."""
     check_median_ksize(median_ksize)
-    with ThreadPoolExecutor(2) as pool:  # OpenCV's speckle filter is one thread; it drops the GIL
-        spk_l, spk_r = pool.map(lambda d: speckle_mask(d, speckle_window, speckle_range), (d_left, d_right))
+    spk_l, spk_r = in_parallel(  # OpenCV's speckle filter is one thread; it drops the GIL
+        lambda: speckle_mask(d_left, speckle_window, speckle_range),
+        lambda: speckle_mask(d_right, speckle_window, speckle_range),
+    )
     err_l, err_r = _lr_errors(d_left, d_right, margins)
     ok_l = (err_l <= tol) & ~spk_l
     ok_r = (err_r <= tol) & ~spk_r
     ok = torch.stack([ok_l, ok_r])
     filled = fill_background_torch(torch.stack([d_left, d_right]), ok)
     if median_ksize > 1:
-        with ThreadPoolExecutor(2) as pool:  # OpenCV's median of a float map is one thread
-            med = torch.stack(list(pool.map(lambda f: median_torch(f, median_ksize), filled)))
+        med = torch.stack(  # OpenCV's median of a float map is one thread
+            in_parallel(
+                lambda: median_torch(filled[0], median_ksize), lambda: median_torch(filled[1], median_ksize)
+            )
+        )
         filled = torch.where(ok, filled, med)
     return filled[0], filled[1]

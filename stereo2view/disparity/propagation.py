@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import NamedTuple
 
 import cv2
 import numpy as np
 
+from ..threads import in_parallel
 from .postprocess import lr_check
 from .propagation_kernel import block_match_kernel, census_kernel, choose_kernel
 
@@ -391,12 +391,13 @@ def _matched_seeds(
     ``odd``: the other views' odd phases (:func:`_odd_phase` of the right view and of the mirrored
     left one): candidates in half steps."""
     odd_r, odd_ml = (None, None) if odd is None else odd
-    with ThreadPoolExecutor(2) as pool:
-        match = partial(block_match, dmin=dmin, dmax=dmax, window=MATCH_WINDOW, engine=engine)
-        left = pool.submit(match, sigs.left, sigs.right, dead=margins[1], c_other_odd=odd_r)
-        mirrored = sigs.mirrored_right, sigs.mirrored_left
-        right = pool.submit(match, *mirrored, dead=margins[0], c_other_odd=odd_ml)
-        m_l, m_r = left.result(), np.ascontiguousarray(right.result()[:, ::-1])
+    match = partial(block_match, dmin=dmin, dmax=dmax, window=MATCH_WINDOW, engine=engine)
+    mirrored = sigs.mirrored_right, sigs.mirrored_left
+    m_l, m_r = in_parallel(
+        lambda: match(sigs.left, sigs.right, dead=margins[1], c_other_odd=odd_r),
+        lambda: match(*mirrored, dead=margins[0], c_other_odd=odd_ml),
+    )
+    m_r = np.ascontiguousarray(m_r[:, ::-1])
     ok_l, ok_r = lr_check(m_l, m_r, MATCH_LR_TOL)
     box = (MATCH_WINDOW, MATCH_WINDOW)
     out = []
@@ -420,8 +421,7 @@ class _Signatures(NamedTuple):
 def _signatures(g_l: np.ndarray, g_r: np.ndarray) -> _Signatures:
     """:func:`census` of both grey views, side by side, and their mirrored copies (made once for
     every step that uses them)."""
-    with ThreadPoolExecutor(2) as pool:
-        c_l, c_r = pool.map(census, (g_l, g_r))
+    c_l, c_r = in_parallel(lambda: census(g_l), lambda: census(g_r))
     return _Signatures(c_l, c_r, c_r[:, ::-1].copy(), c_l[:, ::-1].copy())
 
 
@@ -437,13 +437,14 @@ def _both(
     views, ``sigs`` their :func:`_signatures`: the right one as the mirrored problem."""
     # The kernels run one core per call; the two views are independent, so they run side by side
     # (numba, numpy and OpenCV release the GIL).
-    with ThreadPoolExecutor(2) as pool:
-        extra_l = (seeds[0],) if seeds is not None else ()
-        left = pool.submit(fn, sigs.left, sigs.right, d_l, *extra_l, dead=margins[1])
-        extra_r = (seeds[1][:, ::-1].copy(),) if seeds is not None else ()
-        flip = sigs.mirrored_right, sigs.mirrored_left, d_r[:, ::-1].copy(), *extra_r
-        right = pool.submit(fn, *flip, dead=margins[0])
-        return left.result(), np.ascontiguousarray(right.result()[:, ::-1])
+    extra_l = (seeds[0],) if seeds is not None else ()
+    extra_r = (seeds[1][:, ::-1].copy(),) if seeds is not None else ()
+    flip = sigs.mirrored_right, sigs.mirrored_left, d_r[:, ::-1].copy(), *extra_r
+    left, right = in_parallel(
+        lambda: fn(sigs.left, sigs.right, d_l, *extra_l, dead=margins[1]),
+        lambda: fn(*flip, dead=margins[0]),
+    )
+    return left, np.ascontiguousarray(right[:, ::-1])
 
 
 def _or_own(m: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -546,8 +547,7 @@ def propagate_views(
     ):
         # In half steps (both phases of the other view): the seeds land on every full-resolution
         # px, not only the even ones, so a scene moved by an odd number of px matches as well.
-        with ThreadPoolExecutor(2) as pool:
-            odd_r, odd_ml = pool.map(_odd_phase, (right, left[:, ::-1]), (size, size))
+        odd_r, odd_ml = in_parallel(lambda: _odd_phase(right, size), lambda: _odd_phase(left[:, ::-1], size))
         half_seeds = _matched_seeds(half_greys, half_sigs, *span, half_margins, engine, (odd_r, odd_ml))
         m_l, m_r = (up(2 * m) for m in half_seeds)
         d_l, d_r = _take_matches(full_sigs, d_l, d_r, (m_l, m_r), margins, engine)

@@ -23,10 +23,10 @@ shifting the other view by it gives the same result, so the signed range stays f
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import cv2
 import numpy as np
+
+from ..threads import in_parallel
 
 __all__ = ["polish_views", "refine_subpixel", "smooth_disparity"]
 
@@ -159,6 +159,7 @@ def polish_views(
             d = refine_subpixel(d, ref, other, sign)
         return smooth_disparity(d, smooth) if smooth else d
 
-    with ThreadPoolExecutor(2) as pool:  # the two maps side by side (OpenCV releases the GIL)
-        right = pool.submit(one, d_right, grey_right, grey_left, +1)
-        return one(d_left, grey_left, grey_right, -1), right.result()
+    left, right = in_parallel(  # the two maps side by side (the kernels release the GIL)
+        lambda: one(d_left, grey_left, grey_right, -1), lambda: one(d_right, grey_right, grey_left, +1)
+    )
+    return left, right

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import cached_property
 
 import cv2
 import numpy as np
 
+from ..threads import in_parallel
 from ..types import Disparity, StereoPair
 from .autorange import matched_points
 from .row_kernel import lanczos_rows
@@ -221,10 +221,9 @@ def resample_rows(img: np.ndarray, offset: RowOffset) -> np.ndarray:
         raise ValueError(f"image {img.shape} does not match the offset's {offset.height}x{offset.width}")
     out = np.empty_like(src)
     field = offset.field
-    with ThreadPoolExecutor(2) as pool:
-        jobs = [pool.submit(lanczos_rows, src, field, y0, y1, out) for y0, y1 in ((0, h // 2), (h // 2, h))]
-        for job in jobs:
-            job.result()
+    in_parallel(
+        *(lambda y0=y0, y1=y1: lanczos_rows(src, field, y0, y1, out) for y0, y1 in ((0, h // 2), (h // 2, h)))
+    )
     return out
 
 

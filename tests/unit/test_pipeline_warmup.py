@@ -52,7 +52,7 @@ def test_segment_start_state_equals_a_resumed_run():
         for start in range(seg, N, seg):
             resumed = _loop(seg)
             for p in range(max(0, start - resumed.warmup), start):
-                resumed.raw(p, pairs[p])  # what the loop does before ``start``
+                resumed.warm(p, pairs[p])  # what the loop does before ``start``
             for p in range(start, N):
                 out, want = resumed.estimate(p, pairs[p]), ref[p]
                 assert out is not None and want is not None
@@ -109,7 +109,7 @@ def test_the_prior_chain_restarts_where_every_run_of_a_segment_starts_reading():
         cfg, _StickyBackend(), RANGE, [], TemporalFilter(cfg.temporal), [], {"disparity": 0.0}, None
     )
     for p in range(seg - 8, seg):
-        resumed.raw(p, pairs[p])
+        resumed.warm(p, pairs[p])
     for p in range(seg, N):
         out, want = resumed.estimate(p, pairs[p]), ref[p]
         assert out is not None and want is not None and np.array_equal(out.left, want.left)

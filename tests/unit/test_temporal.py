@@ -115,3 +115,70 @@ def test_pan_flicker_is_removed_by_the_motion_compensated_filter():
         assert err < 0.3
     raw = 0.3 * 2 / np.sqrt(np.pi)  # E|n_t - n_(t-1)| for independent N(0, 0.3) noise
     assert results[True] < 0.6 * results[False] and results[True] < 0.5 * raw
+
+
+def _panning_clip(frames: int = 6) -> list[tuple[StereoPair, Disparity]]:
+    seq = moving_layers_sequence(frames=frames, width=128, height=72, pan=1.5, noise=0.01)
+    rng = np.random.default_rng(3)
+    out = []
+    for t in range(frames):
+        d = (seq.gt[t] + 0.3 * rng.standard_normal(seq.gt[t].shape)).astype(np.float32)
+        c = rng.uniform(0, 1, d.shape).astype(np.float32)
+        est = Disparity(d, d + 0.1, c, c > 0, c, c > 0, DisparityRange(-16, 16), "test")
+        out.append((StereoPair(seq.left[t], seq.right[t], index=t), est))
+    return out
+
+
+@pytest.mark.parametrize("jump", [0.0, 1.0])
+def test_the_compiled_blend_gives_the_numpy_maps(jump):
+    """The default engine blends in one compiled pass (its own vectorised exp): the numpy
+    reference's maps to float32 rounding, frame after frame of a pan; with the disparity-jump
+    test (numpy only) the very same maps."""
+    cfg = TemporalConfig(mode="on", jump=jump)
+    fast, ref = TemporalFilter(cfg), TemporalFilter(cfg, engine="numpy")
+    for p, est in _panning_clip():
+        a, b = fast(p, est), ref(p, est)
+        for x, y in ((a.left, b.left), (a.right, b.right)):
+            assert x.dtype == np.float32
+            if jump:
+                assert np.array_equal(x, y)
+            else:
+                np.testing.assert_allclose(x, y, rtol=0, atol=2e-5)
+    with pytest.raises(ValueError, match="engine"):
+        TemporalFilter(cfg, engine="opencv")
+
+
+def test_the_exp_of_the_blend_is_numpys_to_an_ulp():
+    from stereo2view.temporal_kernel import _exp_row
+
+    x = np.linspace(-100, 0, 200_001, dtype=np.float32)
+    out, k = np.empty_like(x), np.empty(x.shape, np.int32)
+    _exp_row(x, out, k)
+    ref = np.exp(x)
+    normal = x >= -87
+    np.testing.assert_allclose(out[normal], ref[normal], rtol=3e-7, atol=0)
+    assert (out[~normal] == 0).all() and out[-1] == 1.0
+
+
+def test_a_shared_motion_tracker_gives_the_filters_own_maps():
+    """The pipeline computes one flow per frame for every consumer: a filter handed a
+    tracker's motions gives the maps of a filter tracking the frames itself; a motion whose
+    previous frame is not the filter's last one is used without its flow."""
+    from stereo2view.temporal import Motion, MotionTracker
+
+    clip = _panning_clip()
+    cfg = TemporalConfig(mode="on")
+    own, shared, tracker = TemporalFilter(cfg), TemporalFilter(cfg), MotionTracker()
+    for p, est in clip:
+        a, b = own(p, est), shared(p, est, tracker.step(p))
+        assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+    skipped, unmoved, tracker = TemporalFilter(cfg), TemporalFilter(cfg), MotionTracker()
+    for p, est in clip[:3]:
+        m = tracker.step(p)
+        skipped(p, est, m)
+        unmoved(p, est, m)
+    tracker.step(clip[3][0])  # a frame the filters do not see
+    m = tracker.step(clip[4][0])
+    a = skipped(clip[4][0], clip[4][1], m)  # its flow is to frame 3
+    b = unmoved(clip[4][0], clip[4][1], Motion(m.seq, m.seq - 2, None))  # to frame 2, no flow
+    assert m.previous == m.seq - 1 and m.flow is not None and np.array_equal(a.left, b.left)

@@ -144,3 +144,27 @@ def test_a_prior_reaches_every_row_strip():
         # Without the prior in a strip: about 1. The top strip of this pair is the hardest: 0.69
         # with float32 nets, 0.72 with bf16 ones (oneDNN's fused activations round once).
         assert moved_held < 0.8 * moved_free
+
+
+def test_the_chain_takes_a_trackers_flow_where_it_follows_on():
+    """With the pipeline's motion (``MotionTracker``), the prior moves along that flow, the one
+    the temporal filter uses too; a motion whose previous frame is not the chain's last gets the
+    maps unmoved."""
+    from stereo2view.temporal import Motion
+
+    wide = _texture(4, W + 3)
+    prev, cur = wide[:, :W], wide[:, 3:]  # the camera pans: cur(x) = prev(x + 3)
+    d = np.broadcast_to(np.arange(W, dtype=np.float32), (H, W)).copy()
+    grid = np.dstack(np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32)))
+    shift = grid.copy()
+    shift[..., 0] += 3  # each pixel of the new frame was 3 px to the right in the previous one
+    chain = PriorChain(change=10.0)  # nothing counts as changed: the flow alone decides
+    chain.update(StereoPair(prev, prev, index=0), TemporalPrior(d, d), Motion(0, None, None))
+    prior = chain.prior(StereoPair(cur, cur, index=1), Motion(1, 0, shift))
+    assert prior is not None
+    inner = prior.left[: H - 1, 8 : W - 8]  # (the last row reads the border: NaN)
+    np.testing.assert_allclose(inner, d[: H - 1, 11 : W - 5], atol=1e-3)
+    chain.update(StereoPair(prev, prev, index=1), TemporalPrior(d, d), Motion(1, 0, shift))
+    prior = chain.prior(StereoPair(cur, cur, index=3), Motion(3, 2, shift))  # frame 2 not seen
+    assert prior is not None and np.array_equal(np.isnan(prior.left), np.isnan(d))
+    assert np.array_equal(prior.left[:, :20], d[:, :20])  # unmoved (what did not change)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import cv2
+import pytest
 import torch
 
 from stereo2view.config import build_config
@@ -25,3 +26,50 @@ def test_thread_limits_cap_and_restore_every_pool():
 def test_threads_setting(tmp_path):
     assert build_config([tmp_path / "m.mp4"], {"threads": "1"}).runtime.threads == 1
     assert build_config([tmp_path / "m.mp4"], {}).runtime.threads is None
+
+
+def test_in_parallel_runs_every_call_and_keeps_their_order():
+    import threading
+    import time
+
+    from stereo2view.threads import in_parallel
+
+    names: list[str] = []
+
+    def call(i: int):
+        def run():
+            names.append(threading.current_thread().name)
+            time.sleep(0.01)
+            return i
+
+        return run
+
+    assert in_parallel(*(call(i) for i in range(5))) == [0, 1, 2, 3, 4]
+    here = threading.current_thread().name
+    assert names.count(here) == 1  # the first runs on the caller's thread, the others beside it
+    assert sum(n.startswith("s2v-side") for n in names) == 4
+    # nested calls from a side thread run there, one after another (no deadlock)
+    inner = in_parallel(lambda: 0, lambda: in_parallel(lambda: threading.current_thread().name, lambda: 2))
+    assert inner[1][0].startswith("s2v-side") and inner[1][1] == 2
+
+
+def test_in_parallel_raises_once_every_call_has_finished():
+    import time
+
+    from stereo2view.threads import in_parallel
+
+    done: list[int] = []
+
+    def slow():
+        time.sleep(0.05)
+        done.append(1)
+
+    def fail():
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError, match="boom"):
+        in_parallel(fail, slow)
+    assert done == [1]
+    with pytest.raises(RuntimeError, match="boom"):
+        in_parallel(slow, fail)
+    assert done == [1, 1]

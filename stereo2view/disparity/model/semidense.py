@@ -16,7 +16,6 @@ in column blocks) and never kept: memory is flat in image height and bounded per
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ...threads import in_parallel
 from .features import FEATURE_NETS, fused_copy
 from .precision import inference_dtype
 
@@ -283,8 +283,7 @@ def _regress_compiled(
         for job in jobs:
             run(*job)
     else:
-        with ThreadPoolExecutor(2) as pool:
-            list(pool.map(lambda job: run(*job), jobs))
+        in_parallel(*(lambda job=job: run(*job) for job in jobs))
     d_t, r_t = torch.from_numpy(disp), torch.from_numpy(rel)
     return Regression(d_t[0], r_t[0]), Regression(d_t[1], r_t[1])
 
