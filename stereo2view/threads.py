@@ -53,7 +53,11 @@ def in_parallel(*calls: Callable[[], Any]) -> list[Any]:
     """The results of ``calls``, run at once: the first on this thread, the others on the
     shared side threads (for work that releases the GIL: compiled kernels, OpenCV, numpy on large
     arrays). From a side thread they run one after another. Every call has finished when this
-    returns or raises (the first exception, in call order, is raised)."""
+    returns or raises (the first exception, in call order, is raised).
+
+    The side calls should not compute with torch: torch's work on a side thread starts an OpenMP
+    team that the thread keeps, and the main thread's later torch work ran slower beside it (the
+    1080p completion network 0.44 -> 0.69 s)."""
     if len(calls) < 2 or getattr(_side_local, "inside", False):
         return [c() for c in calls]
     futures = [_pool().submit(c) for c in calls[1:]]

@@ -119,8 +119,9 @@ def speckle_mask(d: torch.Tensor, window: int, max_diff: float) -> torch.Tensor:
     """``(H, W)`` bool, True on the speckles of the map ``d`` (px): 4-connected regions of fewer
     than ``window`` pixels whose neighbours step by at most ``max_diff`` px inside the region and
     by more at its border (OpenCV's speckle filter, in 1/16 px as sgbm runs it)."""
-    q16 = torch.round(d.float() * 16)
-    q = (q16 - q16.min() + 1).cpu().numpy()  # >= 1: 0 marks the speckles
+    # numpy, not torch: this runs on a side thread (:func:`~stereo2view.threads.in_parallel`)
+    q16 = np.round(d.float().cpu().numpy() * np.float32(16))
+    q = q16 - q16.min() + np.float32(1)  # >= 1: 0 marks the speckles
     if window <= 0 or q.max() > np.iinfo(np.int16).max:  # off, or a span of > 2,000 px: no test
         return torch.zeros(d.shape, dtype=torch.bool, device=d.device)
     a = q.astype(np.int16)
