@@ -150,9 +150,8 @@ class PriorChain:
                 g_f, d_f = g0, d0.copy()
             else:
                 g_f = cv2.remap(g0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                d_f = cv2.remap(
-                    d0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan
-                )
+                d_f = cv2.remap(d0, flow, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                d_f[outside] = np.nan  # (a NaN border would also blank the last row and column)
                 unmoved = (local_residual(g, g_f) * np.float32(_SELECT) >= local_residual(g, g0)).view(
                     np.uint8
                 )
@@ -161,6 +160,11 @@ class PriorChain:
             changed = intensity_change(g_f, g, blur=0.0) > self.change
             d_f[changed] = np.nan
             return d_f
+
+        if flow is not None:  # pixels whose source lies outside the previous frame get no prior
+            h, w = g_l.shape
+            fx, fy = flow[..., 0], flow[..., 1]
+            outside = (fx < -0.5) | (fx > w - 0.5) | (fy < -0.5) | (fy > h - 0.5)
 
         # The two maps side by side: OpenCV's calls release the GIL, and most of them run on one
         # thread at this size.

@@ -162,8 +162,7 @@ def test_the_chain_takes_a_trackers_flow_where_it_follows_on():
     chain.update(StereoPair(prev, prev, index=0), TemporalPrior(d, d), Motion(0, None, None))
     prior = chain.prior(StereoPair(cur, cur, index=1), Motion(1, 0, shift))
     assert prior is not None
-    inner = prior.left[: H - 1, 8 : W - 8]  # (the last row reads the border: NaN)
-    np.testing.assert_allclose(inner, d[: H - 1, 11 : W - 5], atol=1e-3)
+    np.testing.assert_allclose(prior.left[:, : W - 8], d[:, 3 : W - 5], atol=1e-3)  # the last row too
     chain.update(StereoPair(prev, prev, index=1), TemporalPrior(d, d), Motion(1, 0, shift))
     prior = chain.prior(StereoPair(cur, cur, index=3), Motion(3, 2, shift))  # frame 2 not seen
     assert prior is not None and np.array_equal(np.isnan(prior.left), np.isnan(d))
