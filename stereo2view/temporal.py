@@ -52,6 +52,7 @@ __all__ = [
     "Motion",
     "MotionTracker",
     "TemporalFilter",
+    "blurred_grey",
     "flow_to_previous",
     "intensity_change",
     "local_residual",
@@ -92,6 +93,12 @@ def local_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def mean_grey(img: np.ndarray) -> np.ndarray:
     """``(H, W)`` float32 mean of the three channels."""
     return cv2.transform(img, np.full((1, 3), 1.0 / 3.0, np.float32))
+
+
+def blurred_grey(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` float32 channel mean of an ``(H, W, 3)`` image, blurred with sigma 1 px: what
+    the dense flow and the prior chain's change test read (grain matters less to them)."""
+    return cv2.GaussianBlur(mean_grey(np.ascontiguousarray(img, np.float32)), (0, 0), 1.0)
 
 
 def intensity_change(prev: np.ndarray, cur: np.ndarray, blur: float = 1.0) -> np.ndarray:
@@ -143,19 +150,20 @@ def _pixel_grid(h: int, w: int) -> np.ndarray:
 class Motion:
     """The dense flow of frame number ``seq`` of a :class:`MotionTracker` to the frame it saw
     before (``previous``; ``None``: none, or another size): ``flow`` ``(H, W, 2)`` float32, a
-    :func:`flow_to_previous` map, ``None`` with ``previous``, or when the tracker's flow is off."""
+    :func:`flow_to_previous` map, ``None`` with ``previous``, or when the tracker's flow is off.
+    ``grey``: the frame's left :func:`blurred_grey` (the flow's input; ``None`` where not known)."""
 
     seq: int
     previous: int | None
     flow: np.ndarray | None
+    grey: np.ndarray | None = None
 
 
 class MotionTracker:
     """One dense flow per frame for every consumer (the temporal filter, its warm-up copies and
     :class:`~stereo2view.temporal_prior.PriorChain`): ``motion = tracker.step(pair)`` once per
     frame, in order, then hand ``motion`` to each. ``flow=False``: no flow (``Motion.flow`` None).
-    The flow is that of the left view's channel mean blurred with sigma 1 px (grain matters less
-    to it), new frame -> previous one."""
+    The flow is that of the left view's :func:`blurred_grey`, new frame -> previous one."""
 
     def __init__(self, flow: bool = True) -> None:
         self.flow = flow
@@ -164,17 +172,17 @@ class MotionTracker:
         self._seq = -1
 
     def step(self, pair: StereoPair) -> Motion:
-        grey = cv2.GaussianBlur(mean_grey(pair.left), (0, 0), 1.0)
+        grey = blurred_grey(pair.left)
         prev, self._prev = self._prev, grey
         self._seq += 1
         if prev is None or prev.shape != grey.shape:
-            return Motion(self._seq, None, None)
+            return Motion(self._seq, None, None, grey)
         flow = None
         if self.flow:
             if self._dis is None:
                 self._dis = new_flow_estimator()
             flow = flow_to_previous(self._dis, grey, prev)
-        return Motion(self._seq, self._seq - 1, flow)
+        return Motion(self._seq, self._seq - 1, flow, grey)
 
 
 _State = tuple[np.ndarray, np.ndarray, np.ndarray]  # a map's grey image, filtered map, history weight

@@ -32,10 +32,10 @@ import numpy as np
 
 from .temporal import (
     Motion,
+    blurred_grey,
     flow_to_previous,
     intensity_change,
     local_residual,
-    mean_grey,
     new_flow_estimator,
 )
 from .threads import in_parallel
@@ -78,11 +78,6 @@ class TemporalPrior:
         return TemporalPrior(self.left[y0:y1], self.right[y0:y1])
 
 
-def _grey(img: np.ndarray) -> np.ndarray:
-    """``(H, W)`` float32 mean of the channels, blurred with sigma 1 px (the change test's)."""
-    return cv2.GaussianBlur(mean_grey(np.ascontiguousarray(img, np.float32)), (0, 0), 1.0)
-
-
 class PriorChain:
     """Feed it every frame in order: ``prior = chain.prior(pair)`` (``None`` for the first frame
     or after :meth:`reset`), ``disp, carry = backend.estimate_with_carry(pair, drange, prior)``,
@@ -105,10 +100,15 @@ class PriorChain:
         self._seq: int | None = None  # the motion number update() got with the previous frame
         self._greys: tuple[StereoPair, np.ndarray, np.ndarray] | None = None  # the last prior()'s
 
-    def _greys_of(self, pair: StereoPair) -> tuple[np.ndarray, np.ndarray]:
-        """Both blurred grey views of ``pair`` (made once for its prior() and update())."""
+    def _greys_of(self, pair: StereoPair, motion: Motion | None) -> tuple[np.ndarray, np.ndarray]:
+        """Both :func:`~stereo2view.temporal.blurred_grey` views of ``pair`` (made once for its
+        prior() and update(); the left one is ``motion``'s where it has it)."""
         if self._greys is None or self._greys[0] is not pair:
-            self._greys = (pair, _grey(pair.left), _grey(pair.right))
+            known = motion.grey if motion is not None else None
+            left = (
+                known if known is not None and known.shape == pair.left.shape[:2] else blurred_grey(pair.left)
+            )
+            self._greys = (pair, left, blurred_grey(pair.right))
         return self._greys[1], self._greys[2]
 
     def update(self, pair: StereoPair, carry: TemporalPrior, motion: Motion | None = None) -> None:
@@ -118,7 +118,7 @@ class PriorChain:
         pair's, when the next :meth:`prior` gets the next frame's from the same tracker."""
         if carry.shape != (pair.height, pair.width):
             raise ValueError(f"maps {carry.shape} do not match the pair {pair.height}x{pair.width}")
-        self._prev = (*self._greys_of(pair), carry.left, carry.right)
+        self._prev = (*self._greys_of(pair, motion), carry.left, carry.right)
         self._seq = None if motion is None else motion.seq
         self._greys = None
 
@@ -131,7 +131,7 @@ class PriorChain:
         if self._prev is None or self._prev[0].shape != (pair.height, pair.width):
             return None
         g_l0, g_r0, d_l0, d_r0 = self._prev
-        g_l, g_r = self._greys_of(pair)
+        g_l, g_r = self._greys_of(pair, motion)
         flow = None
         if self.flow and motion is not None:
             if motion.previous is not None and motion.previous == self._seq:
