@@ -40,6 +40,17 @@ def _mark_side_thread() -> None:
     _side_local.inside = True
 
 
+def _forget_side_pool() -> None:
+    """In a forked child (a DataLoader worker): the parent's threads are not there, so a pool of
+    them would take work and never run it; the child starts its own when it needs one."""
+    global _side_pool, _side_lock
+    _side_pool, _side_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):  # POSIX
+    os.register_at_fork(after_in_child=_forget_side_pool)
+
+
 def _pool() -> ThreadPoolExecutor:
     global _side_pool
     with _side_lock:

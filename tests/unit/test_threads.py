@@ -73,3 +73,26 @@ def test_in_parallel_raises_once_every_call_has_finished():
     with pytest.raises(RuntimeError, match="boom"):
         in_parallel(slow, fail)
     assert done == [1, 1]
+
+
+def test_in_parallel_works_in_a_forked_child():
+    """A forked process (a DataLoader worker) does not inherit the parent's side threads: it
+    starts its own instead of waiting on a pool whose threads are gone."""
+    import multiprocessing as mp
+    import os
+
+    from stereo2view.threads import in_parallel
+
+    if not hasattr(os, "fork"):
+        pytest.skip("no fork here")
+    assert in_parallel(lambda: 1, lambda: 2) == [1, 2]  # the parent's pool exists now
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:
+        result = pool.apply_async(_child_in_parallel).get(timeout=30)
+    assert result == [3, 4]
+
+
+def _child_in_parallel():
+    from stereo2view.threads import in_parallel
+
+    return in_parallel(lambda: 3, lambda: 4)
