@@ -261,8 +261,7 @@ class TemporalFilter:
 
     def reset(self) -> None:
         """Forget the history (the next frame is passed through unchanged)."""
-        self._left: _State | None = None
-        self._right: _State | None = None
+        self._states: tuple[_State, _State] | None = None  # the left map's, the right map's
         self._seq: int | None = None  # the motion number of the last frame (its history's frame)
 
     def __call__(self, pair: StereoPair, disp: Disparity, motion: Motion | None = None) -> Disparity:
@@ -273,13 +272,10 @@ class TemporalFilter:
         if disp.shape != (pair.height, pair.width):
             raise ValueError(f"disparity {disp.shape} does not match the pair {pair.height}x{pair.width}")
         if motion is None:
-            if self._seq is None:  # restarted: no flow to a frame before the restart
-                self._tracker = MotionTracker(self.cfg.flow)
             motion = self._tracker.step(pair)
         cfg = self.cfg
-        history = (
-            self._left is not None and self._right is not None and self._left[0].shape == pair.left.shape
-        )
+        states = self._states
+        history = states is not None and states[0][0].shape == pair.left.shape
         consecutive = self._seq is not None and motion.previous == self._seq
         self._seq = motion.seq
         if history and self.cfg.flow and not consecutive:
@@ -287,32 +283,32 @@ class TemporalFilter:
                 "frame %d: no flow to the filter's last frame; history not motion-compensated", pair.index
             )
         flow = motion.flow if consecutive and self.cfg.flow else None
-        out = None
-        if history:
-            assert self._left is not None and self._right is not None
-            compiled = self.engine == "auto"
-            # The two maps side by side (OpenCV, numpy and the kernels release the GIL); the
-            # right map's flow is taken as the left one's (same motion, shifted by the
-            # disparity). The cut test reads the left view's change, known after both ran.
-            state_l, state_r = self._left, self._right
-            (left, left_state, l1), (right, right_state, _) = in_parallel(
-                lambda: _step(state_l, pair.left, disp.left, disp.confidence, cfg, flow, compiled),
-                lambda: _step(state_r, pair.right, disp.right, disp.confidence_right, cfg, flow, compiled),
+        if not history:  # this frame starts the history
+            self._states = (
+                _start(_grey(pair.left, cfg.blur), disp.left, disp.confidence, cfg),
+                _start(_grey(pair.right, cfg.blur), disp.right, disp.confidence_right, cfg),
             )
-            mean_change = l1 / pair.left.size
-            if mean_change > cfg.cut:
-                self.cuts += 1
-                log.debug(
-                    "frame %d: cut (mean change %.3f), temporal history dropped", pair.index, mean_change
-                )
-            else:
-                self._left, self._right = left_state, right_state
-                out = replace(disp, left=left, right=right)
-        if out is None:  # no history, or a cut: this frame starts it
-            self._left = _start(_grey(pair.left, cfg.blur), disp.left, disp.confidence, cfg)
-            self._right = _start(_grey(pair.right, cfg.blur), disp.right, disp.confidence_right, cfg)
-            out = disp
-        return out
+            return disp
+        assert states is not None
+        compiled = self.engine == "auto"
+        # The two maps side by side (OpenCV, numpy and the kernels release the GIL); the right
+        # map's flow is taken as the left one's (same motion, shifted by the disparity). The cut
+        # test reads the left view's change, known after both ran.
+        (left, left_state, l1), (right, right_state, _) = in_parallel(
+            lambda: _step(states[0], pair.left, disp.left, disp.confidence, cfg, flow, compiled),
+            lambda: _step(states[1], pair.right, disp.right, disp.confidence_right, cfg, flow, compiled),
+        )
+        mean_change = l1 / pair.left.size
+        if mean_change > cfg.cut:  # a cut: this frame starts the history (its greys made above)
+            self.cuts += 1
+            log.debug("frame %d: cut (mean change %.3f), temporal history dropped", pair.index, mean_change)
+            self._states = (
+                _start(left_state[0], disp.left, disp.confidence, cfg),
+                _start(right_state[0], disp.right, disp.confidence_right, cfg),
+            )
+            return disp
+        self._states = (left_state, right_state)
+        return replace(disp, left=left, right=right)
 
 
 def _start(grey: np.ndarray, d: np.ndarray, conf: np.ndarray, cfg: TemporalConfig) -> _State:
